@@ -13,7 +13,7 @@ dataset (``run.json`` "data") when present, else generated pixels. The command p
 absolute difference and top-1 agreement, and exits non-zero keeping nothing (all outputs are
 staged as temp files and renamed into place only when every check passed) when float32 differs
 from Keras by more than ``--tolerance`` or a copy agrees on fewer than ``--min-agreement`` of the
-pairs (or fp16 is not faster). The ONNX files carry their metadata (``deepfusenet.onnx_metadata``),
+pairs (or fp16 is not faster). The ONNX files carry their metadata (``deepfusenet.runtime.onnx_metadata``),
 which the runtime (``python -m deepfusenet.runtime``) reads.
 
 Exit status: 0 exported; 1 verification refused the export; 2 bad input (missing or non-Keras
@@ -36,8 +36,9 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 
-from deepfusenet import onnx_export, onnx_metadata, quantize  # noqa: E402
-from deepfusenet.onnx_metadata import ModelInfo  # noqa: E402
+from deepfusenet.export import onnx_export, quantize  # noqa: E402
+from deepfusenet.runtime import onnx_metadata  # noqa: E402
+from deepfusenet.runtime.onnx_metadata import ModelInfo  # noqa: E402
 
 FLOAT32_TOLERANCE = 1e-4
 DEFAULT_MIN_AGREEMENT = 0.99
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_keras_model(path: Path):
-    """Load ``path`` with ``deepfusenet.model_io``, after checking it is a ``.keras`` archive."""
+    """Load ``path`` with ``deepfusenet.models.model_io``, after checking it is a ``.keras`` archive."""
     if not path.exists():
         raise ValueError(f"model file {path} does not exist; train one with `python train.py`")
     if path.suffix != ".keras" or not zipfile.is_zipfile(path):
@@ -110,7 +111,7 @@ def load_keras_model(path: Path):
             f"model file {path} is not a Keras 3 .keras archive (got suffix {path.suffix!r}); "
             "export.py takes the .keras models train.py writes into its run folder"
         )
-    from deepfusenet import model_io
+    from deepfusenet.models import model_io
 
     try:
         return model_io.load_model(path, compile=False)
@@ -185,7 +186,7 @@ def collect_samples(
 ) -> Samples:
     """Test pairs (and train pairs for calibration) of the run's dataset, else generated pairs."""
     if root is not None and root.is_dir():
-        from deepfusenet.dataset import discover
+        from deepfusenet.data.dataset import discover
 
         dataset = discover(root)
         test = spread(dataset.splits.get("test", []), args.verify_pairs)
@@ -358,7 +359,7 @@ def run_export(args: argparse.Namespace) -> list[Path]:
         inputs=names,
         output=onnx_export.OUTPUT_NAME,
         image_size=image_size,
-        versions=onnx_metadata.library_versions(),
+        versions=onnx_export.library_versions(),
         source=str(run_path),
         source_model=args.model.name,
         opset=str(args.opset),

@@ -9,7 +9,7 @@ Other modes:
 
 - ``python train.py --check-data --data DIR``: validate a dataset and exit (0 when usable);
 - ``python train.py --compare RUN --scenes DIR [...]``: DeepFuseNet masks against MNDVI and TRF
-  (handled by :mod:`deepfusenet.compare`, which parses the same command line).
+  (handled by :mod:`deepfusenet.scenes.compare`, which parses the same command line).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ EPOCH_OPTIONS = ("bottleneck", "autoencoder", "safe_cnn", "finetune", "fuse")
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of train.py."""
-    from deepfusenet.trainer import DEFAULT_EPOCHS
+    from deepfusenet.training.trainer import DEFAULT_EPOCHS
 
     parser = argparse.ArgumentParser(
         prog="train.py",
@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no per-epoch lines from Keras")
 
     compare = parser.add_argument_group(
-        "comparison (delegated to deepfusenet.compare; see python -m deepfusenet.compare -h)"
+        "comparison (delegated to deepfusenet.scenes.compare; see python -m deepfusenet.scenes.compare -h)"
     )
     compare.add_argument("--compare", metavar="RUN", help="compare RUN's DeepFuseNet on --scenes")
     compare.add_argument("--scenes", metavar="DIR", help="scene folder for --compare")
@@ -178,7 +178,7 @@ def _link_latest(out: Path) -> None:
 
 def config_from_args(args: argparse.Namespace):
     """TrainConfig from parsed arguments (resolving --data and --out defaults)."""
-    from deepfusenet.trainer import TrainConfig
+    from deepfusenet.training.trainer import TrainConfig
 
     if args.data is None:
         from plants18 import ensure_sample
@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--compare" in argv or any(arg.startswith("--compare=") for arg in argv):
-        from deepfusenet.compare import main as compare_main
+        from deepfusenet.scenes.compare import main as compare_main
 
         return compare_main(argv)
     args = build_parser().parse_args(argv)
@@ -227,15 +227,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.data is None:
             print("error: --check-data needs --data DIR", file=sys.stderr)
             return 2
-        from deepfusenet.check_data import check_data
+        from deepfusenet.data.check_data import check_data
 
         return check_data(args.data)
 
     # tf.function retracing notices (one predict per split/stream) are expected here, not a problem
     logging.getLogger("tensorflow").setLevel(logging.ERROR)
-    from deepfusenet.backbone import WeightsUnavailableError
-    from deepfusenet.dataset import DatasetError
-    from deepfusenet.trainer import run_training
+    from deepfusenet.data.dataset import DatasetError
+    from deepfusenet.models.backbone import WeightsUnavailableError
+    from deepfusenet.training.trainer import run_training
 
     try:
         config = config_from_args(args)

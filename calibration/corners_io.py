@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from calibration.corner_set import CornerSet, subset
-from deepfusenet.atomic_io import write_json_atomic
+from preprocessing.atomic_io import write_json_atomic
 
 FILESTORAGE_SUFFIXES = (".xml", ".yml", ".yaml")
 MIN_VIEWS = 3

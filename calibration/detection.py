@@ -47,7 +47,7 @@ import numpy as np
 
 from calibration.corner_set import CornerSet
 from calibration.corners_io import check_image_size
-from deepfusenet.image_io import IMAGE_SUFFIXES, read_thermal, read_visual
+from preprocessing.image_io import IMAGE_SUFFIXES, read_thermal, read_visual
 
 __all__ = [
     "DetectedCorners",
@@ -121,7 +121,7 @@ def read_grey(path: str | Path) -> np.ndarray:
     """An image as (H, W) uint8 grey for corner detection.
 
     Grey, RGB-encoded grey and 16-bit thermal frames go through the kit's thermal normalisation
-    (``deepfusenet.image_io.read_thermal``: 16-bit frames are percentile-stretched); colour
+    (``preprocessing.image_io.read_thermal``: 16-bit frames are percentile-stretched); colour
     frames are converted with ``cv2.COLOR_RGB2GRAY``.
 
     Raises

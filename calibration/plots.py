@@ -1,4 +1,4 @@
-"""The calibration figures of the dissertation (Fig. 36-41), drawn with matplotlib's Agg backend.
+"""The calibration figures of the dissertation (Fig. 36-41), drawn on Matplotlib Figure objects.
 
 - ``error_scatter.png``: reprojection errors (dx, dy) of every corner, one colour per board;
 - ``error_vs_radius.png``: error magnitude against the corner's distance from the principal point
@@ -16,12 +16,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from deepfusenet.plots import save_figure  # noqa: E402
+from preprocessing.figures import save_figure
 
 
 def _save(fig, path: Path) -> Path:
@@ -32,8 +30,9 @@ def plot_error_scatter(
     residuals: list[np.ndarray], names: list[str], path: Path, title: str
 ) -> Path:
     """Scatter of (dx, dy) per corner, one colour per board."""
-    fig, ax = plt.subplots(figsize=(5.5, 5))
-    colours = plt.cm.tab20(np.linspace(0, 1, max(len(residuals), 1)))
+    fig = Figure(figsize=(5.5, 5))
+    ax = fig.subplots()
+    colours = matplotlib.colormaps["tab20"](np.linspace(0, 1, max(len(residuals), 1)))
     for res, name, colour in zip(residuals, names, colours, strict=True):
         ax.scatter(res[:, 0], res[:, 1], s=6, color=colour, label=name)
     ax.axhline(0, color="grey", lw=0.5)
@@ -58,7 +57,8 @@ def plot_error_vs_radius(
     pts = np.concatenate(image_points)
     err = np.hypot(*np.concatenate(residuals).T)
     radius = np.hypot(pts[:, 0] - center[0], pts[:, 1] - center[1])
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     ax.scatter(radius, err, s=5, alpha=0.6)
     ax.set_xlabel("radius from the principal point (pixels)")
     ax.set_ylabel("reprojection error (pixels)")
@@ -73,7 +73,7 @@ def plot_polar_board_centres(
     from calibration.spherical import rect2sphere
 
     _, theta, phi = rect2sphere(np.asarray(board_centres, dtype=np.float64))
-    fig = plt.figure(figsize=(5.5, 5))
+    fig = Figure(figsize=(5.5, 5))
     ax = fig.add_subplot(projection="polar")
     points = ax.scatter(theta, np.degrees(phi), c=per_board_rms, cmap="viridis", s=30)
     fig.colorbar(points, ax=ax, label="board RMS (pixels)", shrink=0.8)
@@ -91,7 +91,8 @@ def plot_per_board(
 ) -> Path:
     """Bar chart of per-board RMS: the method's own residual and, beside it, the held-out one."""
     x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(max(6, 0.3 * len(names)), 4))
+    fig = Figure(figsize=(max(6, 0.3 * len(names)), 4))
+    ax = fig.subplots()
     width = 0.4 if holdout_rms is not None else 0.8
     ax.bar(x - (width / 2 if holdout_rms is not None else 0), fitted_rms, width, label=fitted_label)
     if holdout_rms is not None:

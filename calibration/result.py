@@ -21,7 +21,7 @@ import numpy as np
 from calibration.corner_set import CornerSet
 from calibration.holdout import HoldoutResult
 from calibration.mei_calibration import MeiFit
-from deepfusenet.atomic_io import write_json_atomic
+from preprocessing.atomic_io import write_json_atomic
 
 #: Keys every calib.json must have (the shared contract).
 REQUIRED_KEYS = (

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deepfusenet.atomic_io import write_json_atomic
+from preprocessing.atomic_io import write_json_atomic
 from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts, roc_from_counts
 from preprocessing.plots import plot_histograms, plot_roc
 from preprocessing.scene_io import LoadedScene, discover_scenes, load_scene, write_png

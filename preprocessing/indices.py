@@ -4,7 +4,7 @@ All functions are pure and elementwise. Bands may be uint8, uint16 or float:
 
 - uint8 is taken as it is (0-255);
 - uint16 is scaled by 255 / 65535 so that both integer depths share the 0-255 scale;
-- float is taken to be on that 0-255 scale already (as ``deepfusenet.image_io.read_thermal``
+- float is taken to be on that 0-255 scale already (as ``preprocessing.image_io.read_thermal``
   returns thermal frames); pass both bands of a float pair in the same units.
 
 Ratio indices (NDVI, MNDVI, blue NDVI) do not depend on the common scale; the difference indices
@@ -115,7 +115,7 @@ def mndvi(red: np.ndarray, ir: np.ndarray) -> np.ndarray:
     """The dissertation's modified NDVI: ``(IR - red) / (IR + red)`` with a far-IR (thermal) band.
 
     With a near-infrared band as ``ir`` this is :func:`ndvi`. A thermal band should carry the
-    kit's thermal normalisation (``deepfusenet.image_io.read_thermal``: 0-255 float) so that its
+    kit's thermal normalisation (``preprocessing.image_io.read_thermal``: 0-255 float) so that its
     scale matches the 8-bit red band.
 
     Parameters

@@ -7,25 +7,20 @@ and written atomically (PNG bytes into a temporary file, then ``os.replace``).
 
 from __future__ import annotations
 
-import io
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from deepfusenet.atomic_io import write_bytes_atomic
+from preprocessing.figures import save_figure
 
 _CHANNEL_COLOURS = ("tab:red", "tab:green", "tab:blue")
 _LINE_STYLES = ("--", ":", "-.", (0, (5, 1)))
 
 
 def _save(figure: Figure, path: str | Path) -> None:
-    FigureCanvasAgg(figure)
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=100)
-    write_bytes_atomic(path, buffer.getvalue())
+    save_figure(figure, path, format="png", dpi=100)
 
 
 def plot_roc(

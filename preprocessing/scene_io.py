@@ -3,7 +3,7 @@
 Scene layout (``../shared/GUIDE.md``): ``visual/<name>``, ``ir/<name>``, ``masks/<name>``; files
 are matched by stem (``a.jpg`` in ``visual/`` pairs with ``a.png`` in ``ir/``). Masks are
 single-channel images, non-zero = vegetation. Visual frames are read with
-``deepfusenet.image_io.read_visual`` (RGB uint8) and IR frames with ``read_thermal`` (the kit's
+``preprocessing.image_io.read_visual`` (RGB uint8) and IR frames with ``read_thermal`` (the kit's
 thermal normalisation, (H, W) float32 0-255), so a frame means the same as everywhere in the kit.
 
 Every problem of a folder triple is collected and reported at once in one :class:`SceneError`.
@@ -17,8 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deepfusenet.atomic_io import write_bytes_atomic
-from deepfusenet.image_io import images_by_stem, read_mask_ids, read_thermal, read_visual
+from preprocessing.atomic_io import write_bytes_atomic
+from preprocessing.image_io import images_by_stem, read_mask_ids, read_thermal, read_visual
 
 
 class SceneError(ValueError):
@@ -43,7 +43,7 @@ class LoadedScene:
     ----------
     name : str
     visual : (H, W, 3) uint8 RGB
-    ir : (H, W) float32, 0-255 (thermal normalisation of ``deepfusenet.image_io``)
+    ir : (H, W) float32, 0-255 (thermal normalisation of ``preprocessing.image_io``)
     mask : (H, W) bool (True = vegetation), or None
     """
 
@@ -175,7 +175,7 @@ def write_atomic(path: str | Path, data: bytes) -> None:
     """Write bytes to ``path`` through a temporary file in the same folder and ``os.replace``.
 
     Kept for the callers of ``preprocessing.scene_io`` (runtime, CLI); see
-    :func:`deepfusenet.atomic_io.write_bytes_atomic`.
+    :func:`preprocessing.atomic_io.write_bytes_atomic`.
     """
     write_bytes_atomic(path, data)
 

@@ -6,7 +6,7 @@ heat capacity, so by day it is cooler than sun-heated pavement, soil and walls (
 frame), and by night it is warmer than ground that radiates to a clear sky (brighter).
 
 Thresholds are scalars in the units of the input (the 0-255 scale of
-``deepfusenet.image_io.read_thermal`` for frames read by the kit); a pixel belongs to the upper
+``preprocessing.image_io.read_thermal`` for frames read by the kit); a pixel belongs to the upper
 class when ``value > threshold``.
 
 NumPy/OpenCV only; everything is vectorised (histograms, cumulative sums, connected components).

@@ -25,9 +25,9 @@ Pipeline (dissertation, chapter 3.2, Table 14; MATLAB vegdetect_IRR.m):
    frame (false for red + NIR composites such as CWFID's, where G is the NIR band);
 5. a final 3x3 opening.
 
-Inputs: ``visual_rgb`` (H, W, 3) uint8 RGB (``deepfusenet.image_io.read_visual``); ``ir`` (H, W)
+Inputs: ``visual_rgb`` (H, W, 3) uint8 RGB (``preprocessing.image_io.read_visual``); ``ir`` (H, W)
 thermal or near-IR frame, uint8, uint16 or float. uint16 IR gets the kit's thermal normalisation
-(``deepfusenet.image_io.normalise_thermal``: percentile stretch to 0-255), float IR is taken to be
+(``preprocessing.image_io.normalise_thermal``: percentile stretch to 0-255), float IR is taken to be
 on the 0-255 scale already.
 
 NumPy/OpenCV only.
@@ -41,8 +41,8 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from deepfusenet.image_io import normalise_thermal
 from preprocessing.genetic import genetic_thresholds
+from preprocessing.image_io import normalise_thermal
 from preprocessing.indices import mndvi
 from preprocessing.thermal import (
     NIGHT_CLASSES_GROUND,

@@ -20,11 +20,11 @@ import tensorflow as tf  # noqa: E402
 from keras import layers  # noqa: E402
 
 import export  # noqa: E402
-from deepfusenet import onnx_export, quantize  # noqa: E402
-from deepfusenet.image_io import THERMAL_NORMALISATION  # noqa: E402
-from deepfusenet.model_io import save_model  # noqa: E402
-from deepfusenet.onnx_metadata import read_metadata  # noqa: E402
-from deepfusenet.runtime import VegetationRuntime  # noqa: E402
+from deepfusenet.export import onnx_export, quantize  # noqa: E402
+from deepfusenet.models.model_io import save_model  # noqa: E402
+from deepfusenet.runtime.onnx_metadata import read_metadata  # noqa: E402
+from deepfusenet.runtime.vegetation_runtime import VegetationRuntime  # noqa: E402
+from preprocessing.image_io import THERMAL_NORMALISATION  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SIZE = 32

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import train
-from deepfusenet import checkpointing
-from deepfusenet.model_io import load_model
+from deepfusenet.models.model_io import load_model
+from deepfusenet.training import checkpointing
 
 TINY = ["--weights", "none", "--image-size", "32", "--batch-size", "8", "--augmented-copies",
         "1", "--quiet", "--code-input-size", "16"]  # fmt: skip
@@ -80,8 +80,8 @@ def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch,
     assert not list((out / "checkpoints").glob("*.keras"))  # removed once each stage finished
 
     # the saved DeepFuseNet takes raw 0-255 pairs and reproduces the reported confusion
-    from deepfusenet.dataset import discover
-    from deepfusenet.pipeline import load_pair_arrays
+    from deepfusenet.data.dataset import discover
+    from deepfusenet.data.pipeline import load_pair_arrays
 
     model = load_model(out / "deepfusenet.keras")
     assert sorted(t.name for t in model.inputs) == ["thermal", "visual"]

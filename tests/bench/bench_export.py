@@ -11,7 +11,7 @@ Prints, at batch 1 and 8:
   181x1760 + windows + inference + mask + overlay + write), float32 and int8;
 - the model's achieved GFLOP/s beside a large float32 matmul's GFLOP/s measured in the same run.
 
-The model is the kit's DeepFuseNet (``deepfusenet.fusion.build_deepfusenet``), built untrained:
+The model is the kit's DeepFuseNet (``deepfusenet.models.fusion.build_deepfusenet``), built untrained:
 conv bases from ``../shared/weights/vgg16_hed_bsds500_notop.weights.h5`` (HED edge-detection
 weights, NOT ImageNet) when present, else random; heads random. Speed does not depend on the
 weights; int8 agreement does (it is measured on these weights, not on a trained model).
@@ -36,14 +36,15 @@ import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 import onnxruntime  # noqa: E402
 
-from deepfusenet import onnx_export, onnx_metadata, quantize  # noqa: E402
-from deepfusenet.backbone import build_conv_base  # noqa: E402
-from deepfusenet.dataset import discover  # noqa: E402
-from deepfusenet.finetune import build_stream_model  # noqa: E402
-from deepfusenet.fusion import build_deepfusenet, build_fusion_head  # noqa: E402
-from deepfusenet.image_io import THERMAL_NORMALISATION  # noqa: E402
-from deepfusenet.runtime import Unwrapper, VegetationRuntime, process_frames  # noqa: E402
+from deepfusenet.data.dataset import discover  # noqa: E402
+from deepfusenet.export import onnx_export, quantize  # noqa: E402
+from deepfusenet.models.backbone import build_conv_base  # noqa: E402
+from deepfusenet.models.finetune import build_stream_model  # noqa: E402
+from deepfusenet.models.fusion import build_deepfusenet, build_fusion_head  # noqa: E402
+from deepfusenet.runtime import onnx_metadata  # noqa: E402
+from deepfusenet.runtime.vegetation_runtime import Unwrapper, VegetationRuntime, process_frames  # noqa: E402
 from plants18.generate import generate_sample  # noqa: E402
+from preprocessing.image_io import THERMAL_NORMALISATION  # noqa: E402
 
 HED = REPO.parent / "shared" / "weights" / "vgg16_hed_bsds500_notop.weights.h5"
 CLASSES = ["grass", "non_vegetation", "trees", "vegetation"]

@@ -96,8 +96,8 @@ def child(mode: str, root: str, n_pairs: int, size: int) -> None:
     """Subprocess body: load ``n_pairs`` one way, print JSON with peak RSS and timing."""
     import tensorflow as tf  # noqa: F401  (both ways run inside a TensorFlow training process)
 
-    from deepfusenet.dataset import discover
-    from deepfusenet.pipeline import make_paired_dataset
+    from deepfusenet.data.dataset import discover
+    from deepfusenet.data.pipeline import make_paired_dataset
 
     pairs = discover(root).splits["train"][:n_pairs]
     sampler = RssSampler()
@@ -146,7 +146,7 @@ def timed(run, items: int) -> dict:
 
 
 def pipeline_rate(pairs, size: int, batches: int, augment: bool) -> dict:
-    from deepfusenet.pipeline import make_paired_dataset
+    from deepfusenet.data.pipeline import make_paired_dataset
 
     dataset = make_paired_dataset(
         pairs, size, 16, shuffle=True, augment=augment, seed=1, repeat=True
@@ -183,7 +183,7 @@ def training_rates(pairs, size: int, steps: int) -> dict:
     """Samples/s of ``fit`` on one batch held in memory, and of ``fit`` fed by the pipeline."""
     import tensorflow as tf
 
-    from deepfusenet.pipeline import make_paired_dataset
+    from deepfusenet.data.pipeline import make_paired_dataset
 
     model = build_vgg16(size)
     rng = np.random.default_rng(0)
@@ -280,7 +280,7 @@ def main() -> None:
         start = time.perf_counter()
         generate(root, large, args.image_size)
         print(f"generated {large} pairs in {time.perf_counter() - start:.1f} s")
-        from deepfusenet.dataset import discover
+        from deepfusenet.data.dataset import discover
 
         start = time.perf_counter()
         pairs = discover(root).splits["train"]

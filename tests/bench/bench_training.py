@@ -32,14 +32,14 @@ import keras  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
 
-from deepfusenet.backbone import (  # noqa: E402
+from deepfusenet.models.backbone import (  # noqa: E402
     build_conv_base,
     caffe_preprocess_layer,
     freeze_lower_layers,
     split_at_freeze_boundary,
 )
-from deepfusenet.bottleneck import build_feature_extractor  # noqa: E402
-from deepfusenet.finetune import build_stream_model, build_trainer, compile_trainer  # noqa: E402
+from deepfusenet.models.bottleneck import build_feature_extractor  # noqa: E402
+from deepfusenet.models.finetune import build_stream_model, build_trainer, compile_trainer  # noqa: E402
 
 SIZE = 224
 N_CLASSES = 4

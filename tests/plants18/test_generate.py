@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from deepfusenet.image_io import read_thermal, read_visual
 from plants18.generate import MANIFEST_NAME, generate_sample
 from plants18.materials import CLASSES
 from plants18.patch_layouts import NON_VEGETATION_KINDS
+from preprocessing.image_io import read_thermal, read_visual
 
 
 def _digest(root):

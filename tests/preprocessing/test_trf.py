@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deepfusenet.image_io import read_visual
+from preprocessing.image_io import read_visual
 from preprocessing.metrics import pooled_metrics
 from preprocessing.trf import fuse_masks, index_threshold, mndvi_mask, trf_details, trf_mask
 

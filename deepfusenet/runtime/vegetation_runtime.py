@@ -1,0 +1,512 @@
+"""The robot runtime: vegetation masks from a visual + thermal frame pair with an exported model.
+
+Imports onnxruntime, NumPy, OpenCV and the kit's TensorFlow-free modules only (``image_io``,
+``windows``, ``onnx_metadata``, ``preprocessing.omni``, ``preprocessing.scene_io``): it runs where
+TensorFlow is not installed.
+Every setting (classes, vegetation classes, input names and size) comes from the ONNX file's
+metadata, written by ``export.py``.
+
+Pipeline per frame pair: read (``image_io.read_visual`` / ``read_thermal``, i.e. the kit's thermal
+normalisation) -> optionally unwrap both O-D donut frames to panoramas (``preprocessing.omni``) ->
+cut square windows (``windows.window_origins`` / ``extract_windows``), resize each to the model's
+``S x S`` -> one batched onnxruntime call per ``batch_size`` windows -> each window's vegetation
+probability (sum of softmax over the vegetation classes) averaged over the pixels it covers
+(``windows.pool_to_pixels``) -> mask = probability > threshold (the rule scene_masks and compare evaluate).
+
+CLI::
+
+    python -m deepfusenet.runtime --model deepfusenet.onnx --visual V --thermal T --out DIR \\
+        [--calib calib.json | --center CX,CY --r-inner R --r-outer R | --geometry geometry.json] \\
+        [--window PX --stride PX --threshold P]
+
+``V`` / ``T`` are two files or two folders (frames paired by file stem). ``DIR`` receives
+``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
+from deepfusenet.runtime.windows import extract_windows, pool_to_pixels, window_origins
+from preprocessing.image_io import images_by_stem, read_thermal, read_visual, resize_square
+from preprocessing.scene_io import write_atomic, write_png
+
+DEFAULT_THRESHOLD = 0.5
+DEFAULT_BATCH_SIZE = 8
+OVERLAY_COLOUR = (0, 255, 0)  # RGB
+OVERLAY_ALPHA = 0.45
+RESIZE_DTYPES = (np.uint8, np.uint16, np.float32)  # resized as they are; others as float32
+
+
+def to_model_input(images: np.ndarray, image_size: int, name: str = "input") -> np.ndarray:
+    """Frames -> the model's ``(N, S, S, 3)`` float32 raw-pixel batch.
+
+    Parameters
+    ----------
+    images : one frame ``(H, W)`` (thermal) or ``(H, W, 3)`` (visual RGB / thermal x3), or a batch
+        ``(N, H, W)`` (thermal) or ``(N, H, W, 3)``; any numeric dtype, values 0-255
+    image_size : the model's side ``S``; frames of another size are resized as training resizes
+        its pairs (:func:`~preprocessing.image_io.resize_square`, in the frame's own dtype: uint8
+        visual frames are rounded to uint8 after resizing, as in ``pipeline.load_pair``)
+    name : input name used in error messages
+
+    Returns
+    -------
+    (N, S, S, 3) float32 ndarray, C-contiguous.
+
+    Raises
+    ------
+    ValueError
+        A shape that is none of the above.
+    """
+    array = np.asarray(images)
+    if array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3):
+        array = array[None]
+    if array.ndim == 3:
+        array = np.repeat(array[..., None], 3, axis=3)
+    if array.ndim != 4 or array.shape[-1] != 3:
+        raise ValueError(
+            f"{name}: got an array of shape {np.shape(images)}; expected (H, W), (H, W, 3), "
+            "(N, H, W) or (N, H, W, 3) pixels"
+        )
+    if array.shape[1:3] != (image_size, image_size):
+        if array.dtype not in RESIZE_DTYPES:
+            array = array.astype(np.float32)
+        array = np.stack([resize_square(frame, image_size) for frame in array])
+    return np.ascontiguousarray(array, dtype=np.float32)
+
+
+class VegetationRuntime:
+    """An exported DeepFuseNet model loaded into onnxruntime, with its metadata.
+
+    Parameters
+    ----------
+    model_path : ``.onnx`` file written by ``export.py``
+    threads : onnxruntime intra-op threads (default: onnxruntime's choice, all cores)
+    batch_size : windows per onnxruntime call
+
+    Attributes
+    ----------
+    info : :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo` read from the file
+
+    Raises
+    ------
+    ValueError
+        The file is missing, not ONNX, carries no DeepFuseNet metadata, or its inputs / output
+        disagree with that metadata.
+
+    Examples
+    --------
+    >>> runtime = VegetationRuntime("deepfusenet.onnx")  # doctest: +SKIP
+    >>> runtime.predict_pair(visual_rgb, thermal).shape  # doctest: +SKIP
+    (1, 4)
+    """
+
+    def __init__(
+        self,
+        model_path: str | Path,
+        *,
+        threads: int | None = None,
+        batch_size: int = DEFAULT_BATCH_SIZE,
+    ) -> None:
+        path = Path(model_path)
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.session = load_session(path, threads=threads)
+        props = self.session.get_modelmeta().custom_metadata_map
+        self.info: ModelInfo = ModelInfo.from_props(props, source=str(path))
+        graph_inputs = [value.name for value in self.session.get_inputs()]
+        if graph_inputs != list(self.info.inputs):
+            raise ValueError(
+                f"{path}: graph inputs {graph_inputs} disagree with its metadata "
+                f"{list(self.info.inputs)}; re-export the model"
+            )
+        self.path = path
+        self.batch_size = int(batch_size)
+
+    @property
+    def image_size(self) -> int:
+        """The model's input side ``S`` in pixels."""
+        return self.info.image_size
+
+    def predict_pair(
+        self, visual_rgb: np.ndarray | None = None, thermal: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Class probabilities of one pair or a batch of pairs.
+
+        Parameters
+        ----------
+        visual_rgb : (H, W, 3) or (N, H, W, 3) RGB pixels 0-255 (ignored by thermal-only models)
+        thermal : (H, W) or (N, H, W) normalised thermal 0-255 (``image_io.read_thermal``), or
+            already repeated on 3 channels (ignored by visual-only models)
+
+        Returns
+        -------
+        (N, n_classes) float32 ndarray, columns in ``info.classes`` order.
+
+        Raises
+        ------
+        ValueError
+            An input the model needs is missing, or visual and thermal batches differ in length.
+        """
+        given = {"visual": visual_rgb, "thermal": thermal}
+        feeds = {}
+        for name in self.info.inputs:
+            if given.get(name) is None:
+                raise ValueError(f"{self.path}: model input {name!r} needs a frame, got None")
+            feeds[name] = to_model_input(given[name], self.image_size, name)
+        lengths = {len(array) for array in feeds.values()}
+        if len(lengths) != 1:
+            raise ValueError(f"visual and thermal batches differ in length: {sorted(lengths)}")
+        total = lengths.pop()
+        chunks = []
+        for start in range(0, total, self.batch_size):
+            chunk = {name: array[start : start + self.batch_size] for name, array in feeds.items()}
+            chunks.append(self.session.run([self.info.output], chunk)[0])
+        return np.concatenate(chunks).astype(np.float32, copy=False)
+
+    def vegetation_probability(
+        self, visual_rgb: np.ndarray | None = None, thermal: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(N,) probability of vegetation: softmax summed over ``info.vegetation_classes``."""
+        probabilities = self.predict_pair(visual_rgb, thermal)
+        return probabilities[:, self.info.vegetation_indices].sum(axis=1)
+
+    def _window_geometry(
+        self, shape: tuple[int, int], window: int | None, stride: int | None
+    ) -> tuple[int, int]:
+        window = int(window) if window else min(self.image_size, *shape)
+        stride = int(stride) if stride else max(1, window // 2)
+        return window, stride
+
+    def probability_map(
+        self,
+        visual_rgb: np.ndarray,
+        thermal: np.ndarray,
+        *,
+        window: int | None = None,
+        stride: int | None = None,
+    ) -> np.ndarray:
+        """Per-pixel vegetation probability over a frame (or panorama), from sliding windows.
+
+        Parameters
+        ----------
+        visual_rgb : (H, W, 3) RGB frame
+        thermal : (H, W) normalised thermal frame, registered with ``visual_rgb``
+        window : window side in frame pixels (default: the model's ``S``, or the frame's shorter
+            side when smaller); each window is resized to ``S x S``
+        stride : step between windows in pixels (default ``window // 2``)
+
+        Returns
+        -------
+        (H, W) float32 ndarray in [0, 1]: the mean probability of the windows covering each pixel.
+
+        Raises
+        ------
+        ValueError
+            Frames of different sizes, or a window larger than the frame.
+        """
+        visual_rgb, thermal = np.asarray(visual_rgb), np.asarray(thermal)
+        shape = visual_rgb.shape[:2]
+        if thermal.shape[:2] != shape:
+            raise ValueError(
+                f"visual frame {visual_rgb.shape[:2]} and thermal frame {thermal.shape[:2]} differ "
+                "in size; register / resize them to the same pixel grid first"
+            )
+        window, stride = self._window_geometry(shape, window, stride)
+        origins = window_origins(shape[0], shape[1], window, stride)
+        scores = self.vegetation_probability(
+            extract_windows(visual_rgb, origins, window), extract_windows(thermal, origins, window)
+        )
+        return pool_to_pixels(scores, origins, window, shape)
+
+    def vegetation_mask(
+        self,
+        visual_rgb: np.ndarray,
+        thermal: np.ndarray,
+        *,
+        window: int | None = None,
+        stride: int | None = None,
+        threshold: float = DEFAULT_THRESHOLD,
+    ) -> np.ndarray:
+        """(H, W) bool mask, True where :meth:`probability_map` > ``threshold``."""
+        probability = self.probability_map(visual_rgb, thermal, window=window, stride=stride)
+        return np.nan_to_num(probability, nan=0.0) > threshold
+
+
+def overlay(visual_rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB: the frame with vegetation pixels tinted green."""
+    out = visual_rgb.astype(np.float32).copy()
+    tint = np.asarray(OVERLAY_COLOUR, dtype=np.float32)
+    out[mask] = (1.0 - OVERLAY_ALPHA) * out[mask] + OVERLAY_ALPHA * tint
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
+def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
+    """``(name, visual file, thermal file)``: two files, or two folders paired by file stem.
+
+    Raises
+    ------
+    ValueError
+        A path is missing, one is a file and the other a folder, folders share no stem, a folder
+        holds two frames of one stem (``a.png``, ``a.jpg``), or a frame has no partner (every
+        unpaired file is named).
+    """
+    for path in (visual, thermal):
+        if not path.exists():
+            raise ValueError(f"{path} does not exist")
+    if visual.is_file() and thermal.is_file():
+        return [(visual.stem, visual, thermal)]
+    if not (visual.is_dir() and thermal.is_dir()):
+        raise ValueError(
+            f"--visual {visual} and --thermal {thermal} must both be files or both be folders"
+        )
+    visuals, visual_twins = images_by_stem(visual)
+    thermals, thermal_twins = images_by_stem(thermal)
+    twins = [f"{kept} and {skipped}" for kept, skipped in visual_twins + thermal_twins]
+    if twins:
+        raise ValueError(
+            f"frames sharing a name would pair ambiguously: {'; '.join(twins)}; keep one of each"
+        )
+    unpaired = [str(visuals[s]) for s in visuals if s not in thermals]
+    unpaired += [str(thermals[s]) for s in thermals if s not in visuals]
+    if unpaired:
+        raise ValueError(f"frames without a partner of the same name: {unpaired}")
+    if not visuals:
+        raise ValueError(f"no image files in {visual} and {thermal}")
+    return [(stem, visuals[stem], thermals[stem]) for stem in sorted(visuals)]
+
+
+@dataclass
+class FrameTiming:
+    """Seconds spent on one frame pair, and what came out."""
+
+    name: str
+    windows: int
+    read_s: float
+    unwrap_s: float
+    infer_s: float
+    write_s: float
+    total_s: float
+    vegetation_fraction: float
+
+
+class Unwrapper:
+    """Donut -> panorama for both streams, with remap tables cached per geometry and frame size."""
+
+    def __init__(self, geometry: dict | dict[str, dict], out_shape: Sequence[int]) -> None:
+        from preprocessing import omni
+
+        self._omni = omni
+        self.per_frame = "center" not in geometry
+        self.geometry = geometry
+        self.out_shape = tuple(int(v) for v in out_shape)
+        self._maps: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, name: str, visual: np.ndarray, thermal: np.ndarray):
+        geometry = self.geometry
+        if self.per_frame:
+            if name not in geometry:
+                raise ValueError(f"geometry file has no entry for frame {name!r}")
+            geometry = geometry[name]
+        key = (tuple(geometry["center"]), geometry["r_inner"], geometry["r_outer"])
+        if key not in self._maps:
+            self._maps[key] = self._omni.unwrap_maps(
+                geometry["center"], geometry["r_inner"], geometry["r_outer"], self.out_shape
+            )
+        maps = self._maps[key]
+        return self._omni.unwrap(visual, maps), self._omni.unwrap(thermal, maps)
+
+
+def process_frames(
+    runtime: VegetationRuntime,
+    pairs: Sequence[tuple[str, Path, Path]],
+    out_dir: Path,
+    *,
+    unwrapper: Unwrapper | None = None,
+    window: int | None = None,
+    stride: int | None = None,
+    threshold: float = DEFAULT_THRESHOLD,
+    echo: bool = True,
+) -> list[FrameTiming]:
+    """Masks, overlays and timings for frame pairs; writes ``out_dir/timing.{json,csv}`` too."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings = []
+    for name, visual_path, thermal_path in pairs:
+        start = time.perf_counter()
+        visual, thermal = read_visual(visual_path), read_thermal(thermal_path)
+        read_done = time.perf_counter()
+        if unwrapper is not None:
+            visual, thermal = unwrapper(name, visual, thermal)
+        unwrap_done = time.perf_counter()
+        probability = runtime.probability_map(visual, thermal, window=window, stride=stride)
+        mask = np.nan_to_num(probability, nan=0.0) > threshold
+        infer_done = time.perf_counter()
+        write_png(out_dir / f"{name}_mask.png", mask.astype(np.uint8) * 255)
+        write_png(out_dir / f"{name}_overlay.png", overlay(visual, mask))
+        end = time.perf_counter()
+        size, step = runtime._window_geometry(mask.shape, window, stride)
+        timing = FrameTiming(
+            name=name,
+            windows=len(window_origins(mask.shape[0], mask.shape[1], size, step)),
+            read_s=read_done - start,
+            unwrap_s=unwrap_done - read_done,
+            infer_s=infer_done - unwrap_done,
+            write_s=end - infer_done,
+            total_s=end - start,
+            vegetation_fraction=float(mask.mean()),
+        )
+        timings.append(timing)
+        if echo:
+            print(
+                f"{name}: {timing.windows} windows, vegetation {timing.vegetation_fraction:.1%}; "
+                f"read {timing.read_s * 1e3:.0f} ms, unwrap {timing.unwrap_s * 1e3:.0f} ms, "
+                f"windows+inference {timing.infer_s * 1e3:.0f} ms, write "
+                f"{timing.write_s * 1e3:.0f} ms, total {timing.total_s * 1e3:.0f} ms"
+            )
+    write_timings(out_dir, timings, runtime)
+    return timings
+
+
+def write_timings(
+    out_dir: Path, timings: Sequence[FrameTiming], runtime: VegetationRuntime
+) -> None:
+    """``timing.json`` (frames + summary) and ``timing.csv`` (one row per frame), atomically."""
+    total = sum(t.total_s for t in timings)
+    summary = {
+        "model": str(runtime.path),
+        "precision": runtime.info.precision,
+        "frames": len(timings),
+        "mean_total_s": total / len(timings) if timings else None,
+        "frames_per_s": len(timings) / total if total > 0 else None,
+        "note": "the first frame includes onnxruntime's warm-up",
+    }
+    document = {"summary": summary, "frames": [asdict(t) for t in timings]}
+    write_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
+    buffer = io.StringIO()
+    fields = list(FrameTiming.__dataclass_fields__)
+    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(asdict(t) for t in timings)
+    write_atomic(out_dir / "timing.csv", buffer.getvalue().encode())
+
+
+def _parse_center(text: str) -> tuple[float, float]:
+    try:
+        cx, cy = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--center expects 'cx,cy' in pixels, got {text!r}"
+        ) from None
+    return cx, cy
+
+
+def _parse_shape(text: str) -> tuple[int, int]:
+    try:
+        rows, cols = (int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--panorama expects 'rows,cols', got {text!r}") from None
+    return rows, cols
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The runtime's command line (see the module docstring)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m deepfusenet.runtime.vegetation_runtime",
+        description="Vegetation masks from visual + thermal frames with an exported ONNX model.",
+    )
+    io_group = parser.add_argument_group("input and output")
+    io_group.add_argument("--model", required=True, type=Path, help=".onnx file from export.py")
+    io_group.add_argument("--visual", required=True, type=Path, help="visual frame or folder")
+    io_group.add_argument("--thermal", required=True, type=Path, help="thermal frame or folder")
+    io_group.add_argument("--out", required=True, type=Path, help="folder for masks and timings")
+    omni_group = parser.add_argument_group("O-D donut frames (unwrap both streams first)")
+    source = omni_group.add_mutually_exclusive_group()
+    source.add_argument(
+        "--calib", type=Path, help="calib.json (centre from K, radii from 'unwrap')"
+    )
+    source.add_argument("--center", type=_parse_center, help="donut centre 'cx,cy' in pixels")
+    source.add_argument(
+        "--geometry", type=Path, help="geometry.json: {frame name: {center, r_inner, r_outer}}"
+    )
+    omni_group.add_argument("--r-inner", type=float, help="inner radius in pixels")
+    omni_group.add_argument("--r-outer", type=float, help="outer radius in pixels")
+    omni_group.add_argument(
+        "--panorama", type=_parse_shape, default=None, help="panorama rows,cols (default 181,1760)"
+    )
+    window_group = parser.add_argument_group("windows")
+    window_group.add_argument("--window", type=int, help="window side in pixels (default: model S)")
+    window_group.add_argument("--stride", type=int, help="window step in pixels (default window/2)")
+    window_group.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD)
+    window_group.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
+    window_group.add_argument("--threads", type=int, help="onnxruntime threads (default: all)")
+    return parser
+
+
+def _unwrapper(args: argparse.Namespace) -> Unwrapper | None:
+    from preprocessing import omni
+
+    shape = args.panorama or omni.PANORAMA_SHAPE
+    if args.calib is not None:
+        geometry = omni.geometry_from_calibration(
+            args.calib, r_inner=args.r_inner, r_outer=args.r_outer
+        )
+        return Unwrapper(geometry, shape)
+    if args.center is not None:
+        if args.r_inner is None or args.r_outer is None:
+            raise ValueError("--center needs --r-inner and --r-outer (pixels)")
+        return Unwrapper(
+            {"center": args.center, "r_inner": args.r_inner, "r_outer": args.r_outer}, shape
+        )
+    if args.geometry is not None:
+        try:
+            geometry = json.loads(args.geometry.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(
+                f"geometry file {args.geometry} is not readable JSON: {error}"
+            ) from None
+        return Unwrapper(geometry, shape)
+    if args.r_inner is not None or args.r_outer is not None:
+        raise ValueError("--r-inner / --r-outer need --center or --calib")
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point; returns the exit status (0 ok, 2 bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        runtime = VegetationRuntime(args.model, threads=args.threads, batch_size=args.batch_size)
+        pairs = frame_pairs(args.visual, args.thermal)
+        timings = process_frames(
+            runtime,
+            pairs,
+            args.out,
+            unwrapper=_unwrapper(args),
+            window=args.window,
+            stride=args.stride,
+            threshold=args.threshold,
+        )
+    except ValueError as error:
+        print(f"deepfusenet.runtime.vegetation_runtime: error: {error}", file=sys.stderr)
+        return 2
+    total = sum(t.total_s for t in timings)
+    print(
+        f"{len(timings)} frame pair(s) in {total:.2f} s: {len(timings) / total:.2f} frames/s "
+        f"({runtime.info.precision}); masks, overlays and timing.json/csv in {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

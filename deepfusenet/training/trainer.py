@@ -1,0 +1,678 @@
+"""The training run behind ``python train.py``: every stage, in order, into one run folder.
+
+Stages (``--stages``, always run in this order; each reads what earlier stages saved in the run
+folder, so a later stage can be run alone on a run that has the earlier ones):
+
+1. ``bottleneck`` (A.11): conv-base features per split, cached; top model per stream ->
+   ``bottleneck_{visual,thermal}.keras``.
+2. ``autoencoder`` (section 3.3.4): sparse autoencoder per stream -> ``autoencoder_*.keras``;
+   SAFE-CNN on the two frozen encoders -> ``safe_cnn.keras``.
+3. ``finetune`` (A.13): per stream, head from the bottleneck stage, last conv block unfrozen,
+   trained on cached freeze-boundary features of augmented copies -> ``finetune_*.keras``.
+4. ``fuse`` (A.14): the two fine-tuned streams merged -> ``deepfusenet.keras``.
+
+Every fit checkpoints after each epoch (:mod:`deepfusenet.training.checkpointing`); ``resume=True``
+skips finished stages and continues an unfinished one from its last finished epoch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import resource
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import keras
+import numpy as np
+
+from deepfusenet.models.autoencoder import (
+    build_autoencoder,
+    build_safe_cnn,
+    compile_autoencoder,
+    compile_safe_cnn,
+    encoder_from_autoencoder,
+    reconstruction_target,
+)
+from deepfusenet.models.backbone import (
+    STREAMS,
+    build_conv_base,
+    caffe_preprocess_layer,
+    freeze_lower_layers,
+    split_at_freeze_boundary,
+    validate_backbone_name,
+    validate_weights,
+)
+from deepfusenet.models.bottleneck import (
+    build_feature_extractor,
+    build_top_model,
+    compile_top_model,
+    compute_features,
+    copy_head_weights,
+)
+from deepfusenet.models.finetune import (
+    build_stream_model,
+    build_trainer,
+    compile_trainer,
+    copy_trainer_weights,
+    learning_rate_schedule,
+)
+from deepfusenet.models.fusion import (
+    boundary_embedding,
+    build_deepfusenet,
+    build_fusion_head,
+    compile_fusion_head,
+)
+from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.training.checkpointing import fit_resumable
+from deepfusenet.training.evaluation import evaluate_probabilities
+from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
+from deepfusenet.training.plots import plot_confusion, plot_training_curves
+from deepfusenet.training.run_folder import RunFolder, read_json, write_json
+from deepfusenet.training.strategy import make_strategy
+from preprocessing import image_io
+
+STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
+PRECISIONS = ("fp32", "bf16")
+# checkpoint names of each stage (removed once the stage is finished)
+STAGE_MODELS = {
+    "bottleneck": ["bottleneck_visual", "bottleneck_thermal"],
+    "autoencoder": ["autoencoder_visual", "autoencoder_thermal", "safe_cnn"],
+    "finetune": ["finetune_visual", "finetune_thermal"],
+    "fuse": ["fusion_head"],
+}
+DEFAULT_EPOCHS = {"bottleneck": 10, "autoencoder": 20, "safe_cnn": 20, "finetune": 4, "fuse": 10}
+NON_VEGETATION = "non_vegetation"
+# settings a resumed run must share with the run it continues
+RESUME_INVARIANTS = ("image_size", "backbone", "weights", "precision", "seed", "augmented_copies")
+
+
+@dataclass
+class TrainConfig:
+    """Resolved settings of a run (``args.json`` holds them)."""
+
+    data: str
+    out: str
+    stages: list[str] = field(default_factory=lambda: list(STAGES))
+    epochs: dict[str, int] = field(default_factory=lambda: dict(DEFAULT_EPOCHS))
+    batch_size: int = 16
+    image_size: int = 224
+    weights: str = "imagenet"
+    backbone: str = "vgg16"
+    precision: str = "fp32"
+    seed: int = 0
+    resume: bool = False
+    vegetation_classes: list[str] | None = None
+    strategy: str = "default"
+    cache_dir: str | None = None
+    augmented_copies: int = 3
+    sparsity_target: float = 0.05
+    sparsity_weight: float = 3.0
+    code_input_size: int = 64
+    deterministic: bool = True
+    verbose: int = 2
+
+
+class RunError(ValueError):
+    """A run cannot start or continue as asked (message says why and what to do)."""
+
+
+def _log(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True)
+
+
+def _source_digest(*modules: str) -> str:
+    """sha256 of the named kit modules' source (augmented features depend on the pipeline code)."""
+    digest = hashlib.sha256()
+    for module in modules:
+        digest.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def configure_precision(precision: str) -> None:
+    """Set the global Keras dtype policy: ``float32`` or ``mixed_bfloat16``."""
+    if precision not in PRECISIONS:
+        raise RunError(f"--precision {precision!r}: expected one of {PRECISIONS}")
+    keras.mixed_precision.set_dtype_policy("mixed_bfloat16" if precision == "bf16" else "float32")
+
+
+def configure_determinism(seed: int, deterministic: bool) -> None:
+    """Seed Python, NumPy and TensorFlow; make TF ops deterministic (same machine, same result)."""
+    keras.utils.set_random_seed(int(seed))
+    if deterministic:
+        import tensorflow as tf
+
+        tf.config.experimental.enable_op_determinism()
+
+
+class Training:
+    """One run: the dataset, the run folder, the caches, and one method per stage."""
+
+    def __init__(self, config: TrainConfig, log: Callable[[str], None] = _log):
+        from deepfusenet.data.dataset import discover, fingerprint
+
+        self.config = config
+        self.log = log
+        self.run = RunFolder(config.out)
+        self.backbone = validate_backbone_name(config.backbone)
+        self.weights = validate_weights(config.weights)
+        unknown = sorted(set(config.stages) - set(STAGES))
+        if unknown or not config.stages:
+            raise RunError(f"--stages {config.stages}: expected a subset of {list(STAGES)}")
+        self.stages = [stage for stage in STAGES if stage in config.stages]
+        self.dataset = discover(config.data)
+        self.classes = list(self.dataset.classes)
+        self.vegetation_classes = self._vegetation_classes(config.vegetation_classes)
+        self.data_fingerprint = fingerprint(self.dataset)
+        self.cache_root = Path(config.cache_dir) if config.cache_dir else self.run.root / "cache"
+        self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
+        self.history = read_json(self.run.root / "history.json", {}) if config.resume else {}
+
+    # ----------------------------------------------------------------------------- set-up
+    def _vegetation_classes(self, requested: list[str] | None) -> list[str]:
+        if requested is None:
+            return [name for name in self.classes if name != NON_VEGETATION]
+        unknown = sorted(set(requested) - set(self.classes))
+        if unknown:
+            raise RunError(
+                f"--vegetation-classes {unknown} are not classes of {self.config.data} "
+                f"(its classes: {self.classes})"
+            )
+        return [name for name in self.classes if name in requested]
+
+    def prepare_folder(self) -> None:
+        """Create/validate the run folder; write ``run.json`` and ``args.json``."""
+        root = self.run.root
+        if self.config.resume:
+            previous = read_json(root / "args.json")
+            if previous is None:
+                raise RunError(f"--resume: {root} holds no args.json; it is not a train.py run")
+            changed = {
+                key: (previous.get(key), getattr(self.config, key))
+                for key in RESUME_INVARIANTS
+                if previous.get(key) != getattr(self.config, key)
+            }
+            old_run = read_json(root / "run.json", {})
+            if old_run.get("data_fingerprint") not in (None, self.data_fingerprint):
+                changed["data_fingerprint"] = (old_run["data_fingerprint"], self.data_fingerprint)
+            if changed:
+                raise RunError(
+                    f"--resume {root}: settings differ from the interrupted run {changed}; "
+                    "resume with the same settings or start a new run with another --out"
+                )
+        elif root.exists() and any(root.iterdir()):
+            raise RunError(
+                f"--out {root} already holds files; pass --resume to continue that run or "
+                "choose another --out"
+            )
+        root.mkdir(parents=True, exist_ok=True)
+        write_json(root / "args.json", asdict(self.config))
+        write_json(
+            root / "run.json",
+            {
+                "classes": self.classes,
+                "vegetation_classes": self.vegetation_classes,
+                "image_size": self.config.image_size,
+                "backbone": self.backbone,
+                "weights": self.weights,
+                "thermal_normalisation": image_io.THERMAL_NORMALISATION,
+                "data": str(Path(self.config.data).resolve()),
+                "data_fingerprint": self.data_fingerprint,
+                "precision": self.config.precision,
+                "seed": self.config.seed,
+                "stages": self.stages,
+                "keras_version": keras.__version__,
+            },
+        )
+
+    def conv_base(self, stream: str) -> keras.Model:
+        """The stream's conv base with the run's weights.
+
+        With ``--weights none`` the random initialisation is re-seeded per stream, so every stage
+        (and a resumed run) starts from the same random base the bottleneck stage used.
+        """
+        if self.weights == "none":
+            keras.utils.set_random_seed(self.config.seed * 1009 + STREAMS.index(stream) + 1)
+        return build_conv_base(self.backbone, stream, self.config.image_size, weights=self.weights)
+
+    def cache(self, kind: str, **extra) -> FeatureCache:
+        """The feature cache of ``kind`` for this dataset / backbone / weights / size / precision.
+
+        ``extra`` must include a digest of the weights that computed the features
+        (:func:`~deepfusenet.training.feature_cache.model_weights_digest`): a weights file rewritten in
+        place, or a different random initialisation, then gets a new key.
+        """
+        fields = {
+            "kind": kind,
+            "data_fingerprint": self.data_fingerprint,
+            "backbone": self.backbone,
+            "weights": self.weights,
+            "image_size": self.config.image_size,
+            "precision": self.config.precision,
+            "keras": keras.__version__,
+            **extra,
+        }
+        return FeatureCache(self.cache_root, fields)
+
+    def split_names(self) -> list[str]:
+        return [name for name in ("train", "val", "test") if self.dataset.splits.get(name)]
+
+    def arrays(self, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visual, thermal, labels) of a split at the run's image size, loaded once."""
+        if split not in self._arrays:
+            from deepfusenet.data.pipeline import load_pair_arrays
+
+            self._arrays[split] = load_pair_arrays(
+                self.dataset.splits[split], self.config.image_size
+            )
+        return self._arrays[split]
+
+    def labels(self, split: str) -> np.ndarray:
+        return np.array([pair.label for pair in self.dataset.splits[split]], dtype=np.int32)
+
+    def epochs(self, stage: str) -> int:
+        return int(self.config.epochs.get(stage, DEFAULT_EPOCHS[stage]))
+
+    def record(self, name: str, probabilities: np.ndarray, labels: np.ndarray, history) -> dict:
+        """Metrics on the test split + history + plots of one trained model; saved at once."""
+        metrics = evaluate_probabilities(
+            probabilities, labels, self.classes, self.vegetation_classes
+        )
+        self.metrics[name] = metrics
+        self.history[name] = history
+        write_json(self.run.root / "metrics.json", self.metrics)
+        write_json(self.run.root / "history.json", self.history)
+        plot_training_curves(history, self.run.plots / f"{name}_training.png", name)
+        plot_confusion(
+            metrics["confusion_matrix"],
+            self.classes,
+            self.run.plots / f"{name}_confusion.png",
+            f"{name}: test accuracy {metrics['accuracy']:.3f}",
+        )
+        self.log(
+            f"  {name}: test accuracy {metrics['accuracy']:.3f}, vegetation TPR "
+            f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}"
+        )
+        return metrics
+
+    def fit(self, build, name: str, epochs: int, callbacks=None, **fit_kwargs):
+        kwargs = {"verbose": self.config.verbose, **fit_kwargs}
+        return fit_resumable(
+            build,
+            folder=self.run.checkpoints,
+            name=name,
+            epochs=epochs,
+            resume=self.config.resume,
+            fit_kwargs=kwargs,
+            callbacks=callbacks,
+            log=self.log,
+        )
+
+    def validation(self, inputs: Callable[[str], object]):
+        return (inputs("val"), self.labels("val")) if "val" in self.split_names() else None
+
+    def require(self, stage: str, files: list[str]) -> None:
+        missing = [name for name in files if not (self.run.root / name).is_file()]
+        if missing:
+            raise RunError(
+                f"stage {stage!r} needs {missing} in {self.run.root}; run the earlier stages "
+                f"first (--stages {' '.join(STAGES[: STAGES.index(stage) + 1])})"
+            )
+
+    # ----------------------------------------------------------------------------- stages
+    def bottleneck_stage(self) -> None:
+        """A.11: cached conv-base features per split, a top model per stream."""
+        for stream in STREAMS:
+            index = STREAMS.index(stream)
+            base = self.conv_base(stream)
+            extractor = build_feature_extractor(base, stream)
+            cache = self.cache(
+                "bottleneck",
+                stream=stream,
+                layer=str(base.output.shape[1:]),
+                base_weights=model_weights_digest(base),
+            )
+            features = {}
+            for split in self.split_names():
+                features[split], hit = cache.get_or_compute(
+                    split,
+                    lambda split=split, extractor=extractor, index=index: compute_features(
+                        extractor, self.arrays(split)[index], self.config.batch_size
+                    ),
+                )
+                self.log(
+                    f"  bottleneck {stream}/{split}: features {features[split].shape} "
+                    f"({'cached' if hit else 'computed'})"
+                )
+            name = f"bottleneck_{stream}"
+            shape = features["train"].shape[1:]
+            model, history = self.fit(
+                lambda shape=shape, stream=stream: compile_top_model(
+                    build_top_model(shape, len(self.classes), stream)
+                ),
+                name,
+                self.epochs("bottleneck"),
+                x=features["train"],
+                y=self.labels("train"),
+                batch_size=self.config.batch_size,
+                shuffle=True,
+                validation_data=self.validation(lambda split, features=features: features[split]),
+            )
+            save_model(model, self.run.model_path(name))
+            probabilities = model.predict(features["test"], verbose=0)
+            self.record(name, probabilities, self.labels("test"), history)
+
+    def autoencoder_stage(self) -> None:
+        """Section 3.3.4: a sparse autoencoder per stream, then SAFE-CNN on the two encoders."""
+        encoders = {}
+        config = self.config
+        code_size = min(config.code_input_size, config.image_size - config.image_size % 4)
+        for index, stream in enumerate(STREAMS):
+            name = f"autoencoder_{stream}"
+            train_images = self.arrays("train")[index]
+
+            def build(stream=stream):
+                return compile_autoencoder(
+                    build_autoencoder(
+                        config.image_size,
+                        stream,
+                        rho=config.sparsity_target,
+                        beta=config.sparsity_weight,
+                        code_input_size=code_size,
+                    )
+                )
+
+            probe = build()
+            target = reconstruction_target(probe, train_images, config.batch_size)
+            validation = None
+            if "val" in self.split_names():
+                val_images = self.arrays("val")[index]
+                validation = (
+                    val_images,
+                    reconstruction_target(probe, val_images, config.batch_size),
+                )
+            autoencoder, history = self.fit(
+                build,
+                name,
+                self.epochs("autoencoder"),
+                x=train_images,
+                y=target,
+                batch_size=config.batch_size,
+                shuffle=True,
+                validation_data=validation,
+            )
+            save_model(autoencoder, self.run.model_path(name))
+            test_images = self.arrays("test")[index]
+            reconstruction = autoencoder.predict(test_images, verbose=0)
+            test_target = reconstruction_target(autoencoder, test_images, config.batch_size)
+            encoder = encoder_from_autoencoder(autoencoder, stream)
+            codes = encoder.predict(test_images, verbose=0)
+            self.metrics[name] = {
+                "reconstruction_mse": float(np.mean((reconstruction - test_target) ** 2)),
+                "mean_code_activation": float(np.mean(codes)),
+                "sparsity_target": config.sparsity_target,
+                "sparsity_weight": config.sparsity_weight,
+            }
+            self.history[name] = history
+            plot_training_curves(history, self.run.plots / f"{name}_training.png", name)
+            self.log(
+                f"  {name}: test reconstruction MSE {self.metrics[name]['reconstruction_mse']:.4f}"
+                f", mean code activation {self.metrics[name]['mean_code_activation']:.3f}"
+            )
+            encoders[stream] = encoder
+
+        def inputs(split):
+            visual, thermal, _ = self.arrays(split)
+            return {"visual": visual, "thermal": thermal}
+
+        safe_cnn, history = self.fit(
+            lambda: compile_safe_cnn(
+                build_safe_cnn(encoders["visual"], encoders["thermal"], len(self.classes))
+            ),
+            "safe_cnn",
+            self.epochs("safe_cnn"),
+            x=inputs("train"),
+            y=self.labels("train"),
+            batch_size=config.batch_size,
+            shuffle=True,
+            validation_data=self.validation(inputs),
+        )
+        save_model(safe_cnn, self.run.model_path("safe_cnn"))
+        probabilities = safe_cnn.predict(inputs("test"), verbose=0)
+        self.record("safe_cnn", probabilities, self.labels("test"), history)
+
+    def _stream_models(self):
+        """Per stream: (stream model with frozen lower layers, prefix, last block)."""
+        models = {}
+        for stream in STREAMS:
+            base = self.conv_base(stream)
+            freeze_lower_layers(base, self.backbone)
+            prefix, last_block = split_at_freeze_boundary(base, self.backbone)
+            stream_model = build_stream_model(base, stream, len(self.classes))
+            models[stream] = (stream_model, prefix, last_block)
+        return models
+
+    def boundary_features(self, prefixes: dict[str, keras.Model]) -> dict[str, dict]:
+        """Freeze-boundary features: ``{split: {"visual", "thermal", "labels"}}``.
+
+        ``train`` holds ``augmented_copies`` augmented passes over the training split (one paired
+        pipeline pass per copy, both streams from the same augmented pair); ``val``/``test``
+        are un-augmented. All of it is cached on disk.
+        """
+        from deepfusenet.data.pipeline import make_paired_dataset
+
+        boundary = {s: prefixes[s].output.shape[1:] for s in STREAMS}
+        raw_prefix = {}
+        for s in STREAMS:
+            raw = keras.Input(shape=prefixes[s].input.shape[1:], name=s)
+            preprocessed = caffe_preprocess_layer(f"{s}_caffe_preprocess")(raw)
+            raw_prefix[s] = keras.Model(raw, prefixes[s](preprocessed), name=f"{s}_raw_prefix")
+        inputs = {s: keras.Input(shape=prefixes[s].input.shape[1:], name=s) for s in STREAMS}
+        paired = keras.Model(
+            inputs, {s: raw_prefix[s](inputs[s]) for s in STREAMS}, name="paired_prefix"
+        )
+        prefix_weights = {s: model_weights_digest(prefixes[s]) for s in STREAMS}
+        result: dict[str, dict] = {}
+        copies = self.config.augmented_copies
+        augmented = self.cache(
+            "boundary_augmented",
+            layer=str(boundary),
+            prefix_weights=prefix_weights,
+            copies=copies,
+            augment_seed=self.config.seed,
+            pipeline=_source_digest("deepfusenet.data.pipeline", "deepfusenet.data.augment"),
+        )
+        plain = self.cache("boundary", layer=str(boundary), prefix_weights=prefix_weights)
+        parts = []
+        for copy in range(copies):
+            names = [f"train_aug{copy}_{s}" for s in (*STREAMS, "labels")]
+            loaded = [augmented.load(name) for name in names]
+            if any(array is None for array in loaded):
+                dataset = make_paired_dataset(
+                    self.dataset.splits["train"],
+                    self.config.image_size,
+                    self.config.batch_size,
+                    shuffle=False,
+                    augment=True,
+                    seed=self.config.seed * 1000 + copy,
+                )
+                chunks = {s: [] for s in (*STREAMS, "labels")}
+                for batch, labels in dataset:
+                    outputs = paired.predict_on_batch(batch)
+                    for s in STREAMS:
+                        chunks[s].append(np.asarray(outputs[s], dtype=np.float32))
+                    chunks["labels"].append(np.asarray(labels, dtype=np.int32))
+                loaded = [np.concatenate(chunks[s]) for s in (*STREAMS, "labels")]
+                for name, array in zip(names, loaded, strict=True):
+                    augmented.save(name, array)
+                self.log(f"  finetune: augmented copy {copy + 1}/{copies} computed")
+            parts.append(loaded)
+        result["train"] = {
+            key: np.concatenate([part[i] for part in parts])
+            for i, key in enumerate((*STREAMS, "labels"))
+        }
+        for split in self.split_names():
+            if split == "train":
+                continue
+            result[split] = {"labels": self.labels(split)}
+            for index, stream in enumerate(STREAMS):
+                result[split][stream], _ = plain.get_or_compute(
+                    f"{split}_{stream}",
+                    lambda split=split, index=index, stream=stream: compute_features(
+                        raw_prefix[stream],
+                        self.arrays(split)[index],
+                        self.config.batch_size,
+                    ),
+                )
+        return result
+
+    def finetune_stage(self) -> None:
+        """A.13: per stream, head from the bottleneck stage, last block trained on cached features."""
+        self.require("finetune", [f"bottleneck_{s}.keras" for s in STREAMS])
+        models = self._stream_models()
+        features = self.boundary_features({s: models[s][1] for s in STREAMS})
+        epochs = self.epochs("finetune")
+        for stream in STREAMS:
+            stream_model, _, last_block = models[stream]
+            name = f"finetune_{stream}"
+            top = load_model(self.run.model_path(f"bottleneck_{stream}"), compile=False)
+            copy_head_weights(top, stream_model, stream)
+            trainer, history = self.fit(
+                lambda stream=stream, stream_model=stream_model, last_block=last_block: (
+                    compile_trainer(build_trainer(last_block, stream_model, stream))
+                ),
+                name,
+                epochs,
+                callbacks=[keras.callbacks.LearningRateScheduler(learning_rate_schedule(epochs))],
+                x=features["train"][stream],
+                y=features["train"]["labels"],
+                batch_size=self.config.batch_size,
+                shuffle=True,
+                validation_data=(
+                    (features["val"][stream], features["val"]["labels"])
+                    if "val" in features
+                    else None
+                ),
+            )
+            copy_trainer_weights(trainer, stream_model, stream)
+            save_model(stream_model, self.run.model_path(name))
+            index = STREAMS.index(stream)
+            probabilities = stream_model.predict(
+                self.arrays("test")[index], batch_size=self.config.batch_size, verbose=0
+            )
+            self.record(name, probabilities, self.labels("test"), history)
+
+    def fuse_stage(self) -> None:
+        """A.14: frozen fine-tuned streams, fusion head on their embeddings -> deepfusenet.keras."""
+        self.require("fuse", [f"finetune_{s}.keras" for s in STREAMS])
+        stream_models, prefixes, embedders = {}, {}, {}
+        for stream in STREAMS:
+            stream_model = load_model(self.run.model_path(f"finetune_{stream}"), compile=False)
+            base = stream_model.get_layer(f"{stream}_{self.backbone}")
+            prefixes[stream], last_block = split_at_freeze_boundary(base, self.backbone)
+            embedders[stream] = boundary_embedding(last_block, stream_model, stream)
+            stream_models[stream] = stream_model
+        features = self.boundary_features(prefixes)
+
+        def embed(split):
+            return {
+                f"{s}_embedding": np.asarray(
+                    embedders[s].predict(features[split][s], batch_size=64, verbose=0),
+                    dtype=np.float32,
+                )
+                for s in STREAMS
+            }
+
+        embedded = {split: embed(split) for split in features}
+        head, history = self.fit(
+            lambda: compile_fusion_head(build_fusion_head(len(self.classes))),
+            "fusion_head",
+            self.epochs("fuse"),
+            x=embedded["train"],
+            y=features["train"]["labels"],
+            batch_size=self.config.batch_size,
+            shuffle=True,
+            validation_data=(
+                (embedded["val"], features["val"]["labels"]) if "val" in embedded else None
+            ),
+        )
+        model = build_deepfusenet(stream_models["visual"], stream_models["thermal"], head)
+        save_model(model, self.run.model_path("deepfusenet"))
+        visual, thermal, _ = self.arrays("test")
+        probabilities = model.predict(
+            {"visual": visual, "thermal": thermal}, batch_size=self.config.batch_size, verbose=0
+        )
+        self.record("deepfusenet", probabilities, self.labels("test"), history)
+
+    # ----------------------------------------------------------------------------- driver
+    def run_all(self) -> dict:
+        """Run the requested stages in order; returns the metrics of the run."""
+        strategy = make_strategy(self.config.strategy)
+        methods = {
+            "bottleneck": self.bottleneck_stage,
+            "autoencoder": self.autoencoder_stage,
+            "finetune": self.finetune_stage,
+            "fuse": self.fuse_stage,
+        }
+        for stage in self.stages:
+            if self.config.resume and self.run.stage_done(stage):
+                self.log(f"stage {stage}: already finished in {self.run.root}, skipped")
+                continue
+            started = time.perf_counter()
+            self.log(f"stage {stage}: started")
+            with strategy.scope():
+                methods[stage]()
+            self.run.mark_stage_done(stage)
+            self.run.remove_checkpoints(STAGE_MODELS[stage])
+            timing = self.run.update_json("timing.json", {stage: time.perf_counter() - started})
+            self.log(f"stage {stage}: finished in {timing[stage]:.1f} s")
+        return self.metrics
+
+
+def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict:
+    """Configure precision and seeds, then train every requested stage (see module docstring).
+
+    Returns
+    -------
+    The run's metrics (what ``RUN/metrics.json`` holds).
+
+    Raises
+    ------
+    RunError, ValueError
+        Unusable settings or data (messages name the option or file).
+    deepfusenet.models.backbone.WeightsUnavailableError
+        ``--weights imagenet`` when the weights cannot be downloaded.
+    """
+    configure_precision(config.precision)
+    configure_determinism(config.seed, config.deterministic)
+    if config.batch_size <= 0 or config.image_size <= 0 or config.augmented_copies <= 0:
+        raise RunError(
+            f"--batch-size {config.batch_size}, --image-size {config.image_size} and "
+            f"--augmented-copies {config.augmented_copies} must be positive"
+        )
+    for stage, value in config.epochs.items():
+        if int(value) < 0 or not math.isfinite(value):
+            raise RunError(f"epochs of {stage}: {value}; expected a non-negative integer")
+    training = Training(config, log=log)
+    training.prepare_folder()
+    started = time.perf_counter()
+    log(
+        f"run {training.run.root}: {len(training.classes)} classes {training.classes}, "
+        f"pairs per split {training.dataset.counts()}, "
+        f"backbone {training.backbone}, weights {config.weights}, {config.image_size} px, "
+        f"{config.precision}, pid {os.getpid()}, python {sys.version.split()[0]}"
+    )
+    metrics = training.run_all()
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
+    training.run.update_json(
+        "timing.json",
+        {"total_seconds": time.perf_counter() - started, "peak_rss_mb": peak_rss_mb},
+    )
+    log(f"peak resident memory {peak_rss_mb:.0f} MB")
+    return metrics

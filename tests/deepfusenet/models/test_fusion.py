@@ -1,0 +1,52 @@
+"""DeepFuseNet: two streams merged; named raw inputs; saves and loads; streams frozen."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deepfusenet.models.backbone import build_conv_base, freeze_lower_layers
+from deepfusenet.models.finetune import build_stream_model
+from deepfusenet.models.fusion import build_deepfusenet, build_fusion_head, stream_embedding
+from deepfusenet.models.model_io import load_model, save_model
+
+SIZE = 32
+
+
+def streams():
+    models = {}
+    for name in ("visual", "thermal"):
+        base = build_conv_base("vgg16", name, SIZE)
+        freeze_lower_layers(base, "vgg16")
+        models[name] = build_stream_model(base, name, 4)
+    return models
+
+
+def test_deepfusenet_inputs_outputs_and_round_trip(tmp_path):
+    models = streams()
+    head = build_fusion_head(4)
+    model = build_deepfusenet(models["visual"], models["thermal"], head)
+    assert sorted(t.name for t in model.inputs) == ["thermal", "visual"]
+    assert all(tuple(t.shape) == (None, SIZE, SIZE, 3) for t in model.inputs)
+    assert model.output.shape[1:] == (4,)
+    # only the fusion head trains
+    assert {w.path.split("/")[0] for w in model.trainable_weights} == {"fusion_fc1", "predictions"}
+    rng = np.random.default_rng(0)
+    pair = {k: rng.uniform(0, 255, (2, SIZE, SIZE, 3)).astype(np.float32) for k in models}
+    probabilities = np.asarray(model(pair))
+    np.testing.assert_allclose(probabilities.sum(axis=1), 1.0, atol=1e-5)
+    # the merged model computes the head on the two stream embeddings
+    embeddings = {
+        f"{k}_embedding": np.asarray(stream_embedding(models[k], k)(pair[k])) for k in models
+    }
+    np.testing.assert_allclose(np.asarray(head(embeddings)), probabilities, atol=1e-5)
+    loaded = load_model(save_model(model, tmp_path / "deepfusenet.keras"))
+    np.testing.assert_allclose(np.asarray(loaded(pair)), probabilities, atol=1e-6)
+    assert loaded.get_layer("visual_stream").get_layer("visual_vgg16") is not None
+
+
+def test_load_model_refusals(tmp_path):
+    with pytest.raises(ValueError, match="expected a .keras file"):
+        load_model(tmp_path / "model.h5")
+    with pytest.raises(ValueError, match="does not exist"):
+        load_model(tmp_path / "missing.keras")

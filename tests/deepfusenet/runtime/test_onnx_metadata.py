@@ -1,0 +1,129 @@
+"""ONNX metadata: written into metadata_props, read back by path, session or proto."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import onnxruntime
+import pytest
+from onnx import TensorProto, helper
+
+from deepfusenet.runtime.onnx_metadata import (
+    PREFIX,
+    ModelInfo,
+    info_from_run,
+    read_metadata,
+    write_metadata,
+)
+from preprocessing.image_io import THERMAL_NORMALISATION
+
+RUN = {
+    "classes": ["grass", "non_vegetation", "trees", "vegetation"],
+    "vegetation_classes": ["grass", "trees", "vegetation"],
+    "image_size": 32,
+    "backbone": "vgg16",
+    "weights": "/w/vgg16_hed.weights.h5",
+    "thermal_normalisation": THERMAL_NORMALISATION,
+    "data": "/data/plants18",
+    "data_fingerprint": "0123456789abcdef",
+    "precision": "bf16",
+}
+
+
+def info(**changes) -> ModelInfo:
+    made = info_from_run(
+        RUN,
+        model_kind="deepfusenet",
+        inputs=("visual", "thermal"),
+        output="probabilities",
+        image_size=32,
+        versions={"keras": "3.15.1", "tensorflow": "2.21.0", "tf2onnx": "1.17.0"},
+        source_model="deepfusenet.keras",
+    )
+    return ModelInfo(**{**made.__dict__, **changes})
+
+
+def identity_model() -> onnx.ModelProto:
+    graph = helper.make_graph(
+        [helper.make_node("Identity", ["visual"], ["probabilities"])],
+        "identity",
+        [helper.make_tensor_value_info("visual", TensorProto.FLOAT, ["batch", 4])],
+        [helper.make_tensor_value_info("probabilities", TensorProto.FLOAT, ["batch", 4])],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    return model
+
+
+def test_run_facts_reach_the_metadata():
+    made = info()
+    assert made.classes == tuple(RUN["classes"])
+    assert made.vegetation_indices == [0, 2, 3]
+    assert made.thermal_normalisation == THERMAL_NORMALISATION
+    assert made.weights == RUN["weights"]
+    assert made.extra["trained_precision"] == "bf16"
+    assert made.extra["source_model"] == "deepfusenet.keras"
+    props = made.to_props()
+    assert json.loads(props[PREFIX + "classes"]) == RUN["classes"]
+    assert props[PREFIX + "image_size"] == "32"
+    assert json.loads(props[PREFIX + "channel_order"])["visual"] == "RGB"
+    assert json.loads(props[PREFIX + "versions"])["tf2onnx"] == "1.17.0"
+
+
+def test_round_trip_through_a_file(tmp_path):
+    model = identity_model()
+    foreign = model.metadata_props.add()
+    foreign.key, foreign.value = "converter", "kept"
+    write_metadata(model, info())
+    write_metadata(model, info(precision="int8-qdq"))  # rewriting replaces, never duplicates
+    keys = [p.key for p in model.metadata_props]
+    assert len(keys) == len(set(keys)) and "converter" in keys
+    path = tmp_path / "m.onnx"
+    onnx.save(model, str(path))
+    from_path = read_metadata(path)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert from_path == read_metadata(session) == read_metadata(model)
+    assert from_path == info(precision="int8-qdq")
+    out = session.run(None, {"visual": np.ones((2, 4), np.float32)})[0]
+    assert out.shape == (2, 4)  # metadata does not touch the graph
+
+
+def test_missing_metadata_names_the_keys(tmp_path):
+    path = tmp_path / "bare.onnx"
+    onnx.save(identity_model(), str(path))
+    with pytest.raises(ValueError, match=r"bare\.onnx lacks the DeepFuseNet metadata.*classes"):
+        read_metadata(path)
+    with pytest.raises(ValueError, match="does not exist"):
+        read_metadata(tmp_path / "none.onnx")
+    (tmp_path / "junk.onnx").write_bytes(b"not onnx")
+    with pytest.raises(ValueError, match="not a loadable ONNX model"):
+        read_metadata(tmp_path / "junk.onnx")
+
+
+def test_malformed_or_newer_metadata_is_refused():
+    props = info().to_props()
+    with pytest.raises(ValueError, match="malformed"):
+        ModelInfo.from_props({**props, PREFIX + "classes": "[not json"})
+    with pytest.raises(ValueError, match="metadata format '9'"):
+        ModelInfo.from_props({**props, PREFIX + "format_version": "9"})
+
+
+def test_inconsistent_runs_are_refused():
+    with pytest.raises(ValueError, match=r"lacks \['classes'\]"):
+        info_from_run(
+            {k: v for k, v in RUN.items() if k != "classes"},
+            model_kind="deepfusenet",
+            inputs=("visual", "thermal"),
+            output="probabilities",
+            image_size=32,
+        )
+    with pytest.raises(ValueError, match="image_size 32 but the model takes 64x64"):
+        info_from_run(RUN, model_kind="deepfusenet", inputs=("visual",), output="p", image_size=64)
+    with pytest.raises(ValueError, match=r"vegetation classes \['moss'\] are not among"):
+        info(vegetation_classes=("moss",))
+    with pytest.raises(ValueError, match="no vegetation class given"):
+        info(vegetation_classes=())
+    with pytest.raises(ValueError, match="precision 'int4'"):
+        info(precision="int4")

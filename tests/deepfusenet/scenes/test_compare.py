@@ -1,0 +1,160 @@
+"""The Table 24 comparison end to end on tiny scenes with tiny models."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_scene_masks import save_tiny_run  # the tiny Keras run folder of the scene-mask tests
+
+from deepfusenet.scenes.compare import best_fpr_at_tpr, compare_scenes, main
+from deepfusenet.scenes.scene_masks import WindowClassifier, vegetation_probability_map
+from deepfusenet.scenes.scene_patches import write_scene
+from preprocessing import indices, metrics
+
+SHAPE = (32, 48)
+
+
+def make_scenes(root: Path, count: int = 3) -> tuple[Path, list[np.ndarray]]:
+    """Green, cool plants (low red, IR 120) on warm brown soil (IR 160), with noise."""
+    rng = np.random.default_rng(7)
+    truths = []
+    for number in range(count):
+        truth = np.zeros(SHAPE, bool)
+        truth[4 + 2 * number : 20 + 2 * number, 6 + 8 * number : 22 + 8 * number] = True
+        visual = np.where(truth[..., None], [40, 160, 40], [150, 120, 90]).astype(np.float64)
+        visual += rng.normal(0, 8, visual.shape)
+        ir = np.where(truth, 120.0, 160.0) + rng.normal(0, 4, SHAPE)
+        write_scene(
+            root,
+            f"scene_{number}",
+            np.clip(visual, 0, 255).astype(np.uint8),
+            np.clip(ir, 0, 255).astype(np.uint8),
+            np.where(truth, 255, 0).astype(np.uint8),
+        )
+        truths.append(truth)
+    return root, truths
+
+
+def low_red_classifier() -> WindowClassifier:
+    def predict(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
+        share = (visual[..., 0] < 100).mean(axis=(1, 2))
+        return np.stack([share, 1.0 - share], axis=1)
+
+    return WindowClassifier(
+        predict, ["vegetation", "non_vegetation"], ["vegetation"], 8, "low-red stand-in"
+    )
+
+
+def strict_json(path: Path) -> dict:
+    def refuse(token: str):
+        raise ValueError(f"non-standard JSON constant {token}")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_comparison_end_to_end_matches_independent_metrics(tmp_path):
+    scenes, truths = make_scenes(tmp_path / "scenes")
+    classifier = low_red_classifier()
+    out = tmp_path / "out"
+    result = compare_scenes(
+        classifier, scenes, out, window=8, stride=4, index_threshold=0.3, n_overlays=2
+    )
+    assert sorted(result["methods"]) == ["deepfusenet", "index_fixed", "mndvi", "trf"]
+    for name in (
+        "table.md",
+        "table.json",
+        "roc.png",
+        "overlays/scene_0.png",
+        "overlays/scene_1.png",
+    ):
+        assert (out / name).is_file(), name
+    assert not (out / "overlays" / "scene_2.png").exists()
+    written = strict_json(out / "table.json")
+    assert written["scene_names"] == ["scene_0", "scene_1", "scene_2"]
+
+    # DeepFuseNet row recomputed independently from the probability maps.
+    from preprocessing.image_io import read_thermal, read_visual
+
+    preds, index_preds = [], []
+    for name in written["scene_names"]:
+        visual = read_visual(scenes / "visual" / f"{name}.png")
+        thermal = read_thermal(scenes / "ir" / f"{name}.png")
+        preds.append(
+            vegetation_probability_map(classifier, visual, thermal, window=8, stride=4) > 0.5
+        )
+        index_preds.append(indices.mndvi(visual[:, :, 0], thermal) > 0.3)
+    expected = metrics.pooled_metrics(preds, truths)
+    for key in ("tp", "fp", "tn", "fn"):
+        assert written["methods"]["deepfusenet"]["pooled"][key] == expected[key]
+        assert (
+            written["methods"]["index_fixed"]["pooled"][key]
+            == metrics.pooled_metrics(index_preds, truths)[key]
+        )
+    per_scene = [
+        metrics.metrics_from_counts(metrics.confusion_counts(p, t))
+        for p, t in zip(preds, truths, strict=True)
+    ]
+    spread = written["methods"]["deepfusenet"]["per_scene_spread"]["iou"]
+    assert spread["mean"] == pytest.approx(np.mean([row["iou"] for row in per_scene]))
+    assert spread["min"] == pytest.approx(min(row["iou"] for row in per_scene))
+    # These plants are easy for the index and for the stand-in (TRF's quality is its own tests').
+    for method in ("mndvi", "index_fixed", "deepfusenet"):
+        assert result["methods"][method]["pooled"]["tpr"] > 0.6
+    assert all(row["seconds_per_frame"]["mean"] > 0 for row in result["methods"].values())
+    roc = written["roc"]["deepfusenet"]
+    assert len(roc["tpr"]) == len(roc["thresholds"]) == 201
+    assert 0.5 < roc["auc"] <= 1.0
+    # The ordering flag says what the numbers say.
+    deep, trf_row, mndvi_row = (
+        written["methods"][m]["pooled"] for m in ("deepfusenet", "trf", "mndvi")
+    )
+    holds = deep["tpr"] >= trf_row["tpr"] and deep["fpr"] < min(trf_row["fpr"], mndvi_row["fpr"])
+    assert written["ordering"]["at_operating_point"] == holds
+    table = (out / "table.md").read_text()
+    assert "| DeepFuseNet (p > 0.5) |" in table and "| MNDVI > 0.3 (fixed) |" in table
+
+
+def test_best_fpr_at_tpr_picks_the_lowest_fpr_meeting_the_tpr():
+    roc = {
+        "thresholds": np.array([0.1, 0.5, 0.9]),
+        "tpr": np.array([0.9, 0.8, 0.4]),
+        "fpr": np.array([0.5, 0.1, 0.01]),
+    }
+    assert best_fpr_at_tpr(roc, 0.75) == {"fpr": 0.1, "tpr": 0.8, "threshold": 0.5}
+    assert np.isnan(best_fpr_at_tpr(roc, 0.95)["fpr"])
+
+
+def test_cli_via_compare_alias_with_a_keras_run(tmp_path, capsys):
+    scenes, _ = make_scenes(tmp_path / "scenes", count=2)
+    run = save_tiny_run(tmp_path / "run")
+    code = main(
+        ["--compare", str(run), "--scenes", str(scenes), "--window", "8", "--overlays", "1"]
+    )
+    assert code == 0, capsys.readouterr().err
+    assert (run / "compare" / "table.md").is_file() and (
+        run / "compare" / "overlays" / "scene_0.png"
+    ).is_file()
+    assert "| TRF (intersection) |" in capsys.readouterr().out
+
+
+def test_cli_errors(tmp_path, capsys):
+    scenes, _ = make_scenes(tmp_path / "scenes", count=1)
+    assert main(["--run", str(tmp_path / "nowhere"), "--scenes", str(scenes)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["--compare", str(tmp_path), "--scenes", str(scenes), "--epochs", "3"]) == 2
+    assert "does not take --epochs 3" in capsys.readouterr().err
+    write_scene(
+        scenes,
+        "odd",
+        np.zeros((8, 8, 3), np.uint8),
+        np.zeros((8, 8), np.uint8),
+        np.zeros((8, 8), np.uint8),
+    )
+    (scenes / "masks" / "odd.png").write_bytes((scenes / "masks" / "scene_0.png").read_bytes())
+    with pytest.raises(ValueError, match="scene odd: .* differ in size"):
+        compare_scenes(low_red_classifier(), scenes, tmp_path / "out", window=8)
+    with pytest.raises(ValueError, match="must be a probability"):
+        compare_scenes(low_red_classifier(), scenes, tmp_path / "out", threshold=2.0)

@@ -1,0 +1,68 @@
+"""Resume after a simulated interruption: no finished epoch lost or repeated."""
+
+from __future__ import annotations
+
+import keras
+import numpy as np
+import pytest
+
+from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
+
+
+class Interrupt(Exception):
+    pass
+
+
+class RecordEpochs(keras.callbacks.Callback):
+    def __init__(self, crash_after: int | None = None):
+        super().__init__()
+        self.begun: list[int] = []
+        self.crash_after = crash_after
+
+    def on_epoch_begin(self, epoch, logs=None):
+        self.begun.append(epoch)
+
+    def on_train_batch_end(self, batch, logs=None):
+        # crash *inside* epoch crash_after + 1 (after its first batch: killed mid-epoch)
+        if self.crash_after is not None and self.begun[-1] == self.crash_after and batch == 0:
+            raise Interrupt("killed mid-epoch")
+
+
+def build():
+    model = keras.Sequential([keras.Input((4,)), keras.layers.Dense(2, activation="softmax")])
+    model.compile(keras.optimizers.SGD(0.1, momentum=0.9), "sparse_categorical_crossentropy")
+    return model
+
+
+def test_resume_continues_after_the_last_finished_epoch(tmp_path):
+    rng = np.random.default_rng(0)
+    fit = {
+        "x": rng.normal(size=(16, 4)),
+        "y": rng.integers(0, 2, 16),
+        "batch_size": 4,
+        "verbose": 0,
+    }
+
+    def run(resume, recorder):
+        return fit_resumable(
+            build, folder=tmp_path, name="m", epochs=6, resume=resume, fit_kwargs=fit,
+            callbacks=[recorder], log=lambda _: None,
+        )  # fmt: skip
+
+    first = RecordEpochs(crash_after=3)  # epochs 0, 1, 2 finish; 3 is killed after one batch
+    with pytest.raises(Interrupt):
+        run(False, first)
+    state = checkpoint_state(tmp_path, "m")
+    assert state["epochs_done"] == 3 and len(state["history"]["loss"]) == 3
+    assert sorted(p.name for p in tmp_path.glob("*.keras")) == ["m-epoch3.keras"]
+    second = RecordEpochs()
+    model, history = run(True, second)
+    assert second.begun == [3, 4, 5]
+    assert len(history["loss"]) == 6
+    assert history["loss"][:3] == state["history"]["loss"]
+    # the optimizer state came back too: its step counter continues from the checkpoint
+    assert int(model.optimizer.iterations.numpy()) == 6 * 4
+    # a finished fit resumed again runs no epoch
+    third = RecordEpochs()
+    run(True, third)
+    assert third.begun == []
