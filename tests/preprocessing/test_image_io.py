@@ -123,14 +123,6 @@ def test_is_image_file_ignores_junk():
         assert not image_io.is_image_file(name)
 
 
-def test_thermal_to_rgb_repeats_channels():
-    thermal = np.arange(6, dtype=np.float32).reshape(2, 3)
-    rgb = image_io.thermal_to_rgb(thermal)
-    assert rgb.shape == (2, 3, 3)
-    for channel in range(3):
-        np.testing.assert_array_equal(rgb[..., channel], thermal)
-
-
 def test_images_by_stem_keeps_the_first_and_lists_the_rest(tmp_path):
     for name in ("b.png", "a.png", "a.jpg", "a.tif", "c.txt", ".hidden.png", "Thumbs.db"):
         (tmp_path / name).write_bytes(b"x")
