@@ -19,13 +19,9 @@ half-written sample never looks complete.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from plants18 import materials as mat
@@ -36,6 +32,7 @@ from plants18.scene_layout import compose_scene, vegetation_mask
 from plants18.shadows import patch_shade
 from plants18.surface_temperature import material_temperature
 from plants18.thermal_camera import ENCODINGS, THERMAL_BITS, ThermalCamera
+from preprocessing.scene_io import staged_folder, write_png, write_scene
 
 GENERATOR_VERSION = 3
 MANIFEST_NAME = "MANIFEST.json"
@@ -94,44 +91,22 @@ def generate_sample(
     )  # fmt: skip
     out = Path(out)
     _check_destination(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    temp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    os.chmod(temp, 0o755)  # mkdtemp makes it private; the sample is meant to be shared
     try:
-        manifest = _write_all(temp, options)
-        manifest["seconds"] = round(time.perf_counter() - started, 2)
-        (temp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-        _move_into_place(temp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(temp, ignore_errors=True)
-        raise
-    return out
-
-
-def _move_into_place(temp: Path, out: Path, overwrite: bool) -> None:
-    """Rename the finished folder to ``out``; a replaced sample is moved aside first."""
-    old = None
-    if out.exists():
-        if overwrite and (out / MANIFEST_NAME).is_file():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.replaced-", dir=out.parent))
-            os.replace(out, old / out.name)
-        elif out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
-    try:
-        os.replace(temp, out)
-    except OSError as error:
-        if old is not None and not out.exists():
-            os.replace(old / out.name, out)  # put the replaced sample back
+        with staged_folder(out, replace=overwrite and (out / MANIFEST_NAME).is_file()) as temp:
+            manifest = _write_all(temp, options)
+            manifest["seconds"] = round(time.perf_counter() - started, 2)
+            (temp / MANIFEST_NAME).write_text(
+                json.dumps(manifest, indent=2) + "\n", encoding="utf-8"
+            )
+    except FileExistsError as error:
         if (out / MANIFEST_NAME).is_file():
             raise ValueError(
                 f"{out} was completed by another process while this one was generating; "
                 "this copy was discarded"
             ) from error
         raise
-    finally:
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+    return out
 
 
 def read_manifest(root: Path) -> dict | None:
@@ -208,16 +183,6 @@ def _times(time_of_day: str) -> tuple[str, ...]:
     return ("day", "night") if time_of_day == "both" else (time_of_day,)
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    if image.ndim == 3:
-        image = image[:, :, ::-1]  # RGB -> BGR for OpenCV
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data.tobytes())
-
-
 def _write_all(root: Path, options: dict) -> dict:
     seed, bits = options["seed"], options["thermal_bits"]
     counts = _write_patches(root, options)
@@ -232,10 +197,8 @@ def _write_all(root: Path, options: dict) -> dict:
             visual, thermal = render_pair(
                 labels, rng, time_of_day=time_of_day, thermal_bits=bits, shade=scene.shade
             )
-            _write_png(root / "scenes" / "visual" / f"{name}.png", visual)
-            _write_png(root / "scenes" / "ir" / f"{name}.png", thermal)
-            _write_png(root / "scenes" / "masks" / f"{name}.png", mask)
-            _write_png(root / "scenes" / "materials" / f"{name}.png", labels)
+            write_scene(root / "scenes", name, visual, thermal, mask)
+            write_png(root / "scenes" / "materials" / f"{name}.png", labels)
             scene_names.append(name)
             if index < options["n_donuts"]:
                 geometry[name] = donut_geometry(_rng(seed, _SEED_TAGS["donut"], index))
@@ -287,13 +250,13 @@ def _write_patches(root: Path, options: dict) -> dict:
                     labels, rng, time_of_day=time_of_day, thermal_bits=bits, shade=shade
                 )
                 stem = f"{class_name}_{index:04d}_{kind}_{time_of_day}"
-                _write_png(root / "images" / split / class_name / f"{stem}.png", visual)
-                _write_png(root / "IRimages" / split / class_name / f"{stem}.png", thermal)
+                write_png(root / "images" / split / class_name / f"{stem}.png", visual)
+                write_png(root / "IRimages" / split / class_name / f"{stem}.png", thermal)
             counts[split][class_name] = options[split]
     return counts
 
 
 def _write_donut(root: Path, name: str, geometry: dict, visual, thermal, mask) -> None:
-    _write_png(root / "omni" / "visual" / f"{name}.png", render_donut(visual, geometry))
-    _write_png(root / "omni" / "ir" / f"{name}.png", render_donut(thermal, geometry))
-    _write_png(root / "omni" / "masks" / f"{name}.png", render_donut(mask, geometry, nearest=True))
+    write_png(root / "omni" / "visual" / f"{name}.png", render_donut(visual, geometry))
+    write_png(root / "omni" / "ir" / f"{name}.png", render_donut(thermal, geometry))
+    write_png(root / "omni" / "masks" / f"{name}.png", render_donut(mask, geometry, nearest=True))

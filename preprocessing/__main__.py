@@ -7,8 +7,9 @@
 Writes, under ``--out``:
 
 - ``masks/<method>/<name>.png``: the method's mask (255 = vegetation, 0 = not);
-- ``overlays/<method>/<name>.png``: the visual frame tinted where the method sees vegetation
-  (with masks: green = true positive, red = false positive, blue = missed vegetation);
+- ``overlays/<method>/<name>.png``: the visual frame tinted green where the method sees
+  vegetation (with masks: the frame dimmed, green = true positive, red = false positive, blue =
+  missed vegetation; :func:`preprocessing.scene_io.overlay`);
 - ``thresholds.json``: per image, the thresholds each method used, and the day/night polarity;
 - with ``--masks``: ``metrics.json`` (per method: pooled ``tpr``, ``fpr``, ``precision``,
   ``iou``, ``f1``, ``fp_tp`` and counts, and the same per image; undefined ratios are null) and
@@ -34,7 +35,7 @@ import numpy as np
 from preprocessing.atomic_io import write_json_atomic
 from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts, roc_from_counts
 from preprocessing.plots import plot_histograms, plot_roc
-from preprocessing.scene_io import LoadedScene, discover_scenes, load_scene, write_png
+from preprocessing.scene_io import LoadedScene, load_scene, overlay, pair_scene_folders, write_png
 from preprocessing.thermal import thermal_region
 from preprocessing.trf import TrfResult, fuse_masks, trf_details
 
@@ -118,20 +119,6 @@ def parse_methods(text: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def overlay(visual: np.ndarray, mask: np.ndarray, truth: np.ndarray | None) -> np.ndarray:
-    """Visual frame tinted by a mask: (H, W, 3) uint8 RGB (see the module docstring)."""
-    out = visual.astype(np.float32) * 0.55
-    colours: list[tuple[np.ndarray, tuple[int, int, int]]]
-    if truth is None:
-        colours = [(mask, (0, 255, 0))]
-    else:
-        colours = [(mask & truth, (0, 255, 0)), (mask & ~truth, (255, 0, 0))]
-        colours.append((~mask & truth, (0, 90, 255)))
-    for where, colour in colours:
-        out[where] = out[where] * 0.4 + np.float32(colour) * 0.6
-    return np.clip(out, 0, 255).astype(np.uint8)
-
-
 def _json_safe(value):
     if isinstance(value, dict):
         return {key: _json_safe(item) for key, item in value.items()}
@@ -194,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> dict:
     """Process the scene folders as the parsed arguments say; return the metrics dict (or {})."""
     methods = parse_methods(args.methods)
-    scenes = discover_scenes(args.visual, args.ir, args.masks)
+    scenes = pair_scene_folders(args.visual, args.ir, args.masks)
     out: Path = args.out
     options = {"time_of_day": args.time_of_day, "thermal_classes": args.thermal_classes}
     started = time.perf_counter()

@@ -20,6 +20,16 @@ from pathlib import Path
 from typing import Any
 
 
+def _new_file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+# The mode ``open()`` gives a new file; the final file gets it, not the temporary's 0600.
+NEW_FILE_MODE = _new_file_mode()
+
+
 def temporary_sibling(path: Path) -> Path:
     """Create an empty temporary file beside ``path`` ending in ``path``'s suffix.
 
@@ -59,7 +69,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     Notes
     -----
-    When the ``with`` body raises (any exception, ``KeyboardInterrupt`` included), the temporary
+    The file placed at ``path`` has the mode a plain ``open()`` would give it (0666 less the
+    umask). When the ``with`` body raises (any exception, ``KeyboardInterrupt`` included), the temporary
     file is removed, ``path`` is left as it was, and the exception propagates.
 
     Examples
@@ -72,6 +83,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     temporary = temporary_sibling(path)
     try:
         yield temporary
+        os.chmod(temporary, NEW_FILE_MODE)
         os.replace(temporary, path)
     except BaseException:
         temporary.unlink(missing_ok=True)

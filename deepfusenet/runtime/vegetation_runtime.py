@@ -39,13 +39,12 @@ import numpy as np
 
 from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
 from deepfusenet.runtime.windows import extract_windows, pool_to_pixels, window_origins
-from preprocessing.image_io import images_by_stem, read_thermal, read_visual, resize_square
-from preprocessing.scene_io import write_atomic, write_png
+from preprocessing.atomic_io import write_bytes_atomic
+from preprocessing.image_io import read_thermal, read_visual, resize_square
+from preprocessing.scene_io import overlay, pair_scene_folders, write_png
 
 DEFAULT_THRESHOLD = 0.5
 DEFAULT_BATCH_SIZE = 8
-OVERLAY_COLOUR = (0, 255, 0)  # RGB
-OVERLAY_ALPHA = 0.45
 RESIZE_DTYPES = (np.uint8, np.uint16, np.float32)  # resized as they are; others as float32
 
 
@@ -245,23 +244,15 @@ class VegetationRuntime:
         return np.nan_to_num(probability, nan=0.0) > threshold
 
 
-def overlay(visual_rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 RGB: the frame with vegetation pixels tinted green."""
-    out = visual_rgb.astype(np.float32).copy()
-    tint = np.asarray(OVERLAY_COLOUR, dtype=np.float32)
-    out[mask] = (1.0 - OVERLAY_ALPHA) * out[mask] + OVERLAY_ALPHA * tint
-    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
-
-
 def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
     """``(name, visual file, thermal file)``: two files, or two folders paired by file stem.
 
     Raises
     ------
     ValueError
-        A path is missing, one is a file and the other a folder, folders share no stem, a folder
-        holds two frames of one stem (``a.png``, ``a.jpg``), or a frame has no partner (every
-        unpaired file is named).
+        A path is missing, one is a file and the other a folder, or the folders do not pair
+        (:func:`preprocessing.scene_io.pair_scene_folders`: no images, two frames of one stem,
+        frames without a partner; every problem is named).
     """
     for path in (visual, thermal):
         if not path.exists():
@@ -272,20 +263,7 @@ def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
         raise ValueError(
             f"--visual {visual} and --thermal {thermal} must both be files or both be folders"
         )
-    visuals, visual_twins = images_by_stem(visual)
-    thermals, thermal_twins = images_by_stem(thermal)
-    twins = [f"{kept} and {skipped}" for kept, skipped in visual_twins + thermal_twins]
-    if twins:
-        raise ValueError(
-            f"frames sharing a name would pair ambiguously: {'; '.join(twins)}; keep one of each"
-        )
-    unpaired = [str(visuals[s]) for s in visuals if s not in thermals]
-    unpaired += [str(thermals[s]) for s in thermals if s not in visuals]
-    if unpaired:
-        raise ValueError(f"frames without a partner of the same name: {unpaired}")
-    if not visuals:
-        raise ValueError(f"no image files in {visual} and {thermal}")
-    return [(stem, visuals[stem], thermals[stem]) for stem in sorted(visuals)]
+    return [(scene.name, scene.visual, scene.ir) for scene in pair_scene_folders(visual, thermal)]
 
 
 @dataclass
@@ -393,13 +371,13 @@ def write_timings(
         "note": "the first frame includes onnxruntime's warm-up",
     }
     document = {"summary": summary, "frames": [asdict(t) for t in timings]}
-    write_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
+    write_bytes_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
     buffer = io.StringIO()
     fields = list(FrameTiming.__dataclass_fields__)
     writer = csv.DictWriter(buffer, fieldnames=fields)
     writer.writeheader()
     writer.writerows(asdict(t) for t in timings)
-    write_atomic(out_dir / "timing.csv", buffer.getvalue().encode())
+    write_bytes_atomic(out_dir / "timing.csv", buffer.getvalue().encode())
 
 
 def _parse_center(text: str) -> tuple[float, float]:

@@ -42,15 +42,13 @@ from deepfusenet.scenes.scene_masks import (
     progress,
     vegetation_probability_map,
 )
-from deepfusenet.scenes.scene_patches import Scene, discover_scenes, read_mask, write_png_atomic
 from deepfusenet.training.run_folder import json_safe
 from preprocessing import indices, metrics, trf
 from preprocessing.atomic_io import write_json_atomic, write_text_atomic
-from preprocessing.image_io import read_thermal, read_visual
+from preprocessing.scene_io import discover_scenes, load_scene, overlay, write_png
 
 METRICS = metrics.METRIC_NAMES
 OVERLAY_HEIGHT = 240
-COLOURS = {"tp": (0, 200, 0), "fp": (230, 0, 0), "fn": (0, 90, 255)}  # RGB
 
 
 def _spread(per_scene: list[dict]) -> dict[str, dict[str, float]]:
@@ -77,34 +75,10 @@ def _spread(per_scene: list[dict]) -> dict[str, dict[str, float]]:
     return spread
 
 
-def _load_scene(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    visual = read_visual(scene.visual)
-    thermal = read_thermal(scene.ir)
-    truth = read_mask(scene.mask) != 0
-    if visual.shape[:2] != thermal.shape or truth.shape != thermal.shape:
-        raise ValueError(
-            f"scene {scene.name}: visual {visual.shape[:2]}, IR {thermal.shape} and mask "
-            f"{truth.shape} differ in size; register and resize them to the visual frame"
-        )
-    return visual, thermal, truth
-
-
 def _timed(function, *args, **kwargs):
     started = time.perf_counter()
     result = function(*args, **kwargs)
     return result, time.perf_counter() - started
-
-
-def _overlay(visual: np.ndarray, pred: np.ndarray | None, truth: np.ndarray) -> np.ndarray:
-    """RGB panel: the visual frame dimmed, TP green, FP red, FN blue (truth alone when pred is None)."""
-    panel = (visual.astype(np.float32) * 0.45).astype(np.uint8)
-    if pred is None:
-        panel[truth] = (255, 255, 255)
-        return panel
-    panel[pred & truth] = COLOURS["tp"]
-    panel[pred & ~truth] = COLOURS["fp"]
-    panel[~pred & truth] = COLOURS["fn"]
-    return panel
 
 
 def _labelled(panel: np.ndarray, text: str) -> np.ndarray:
@@ -201,7 +175,8 @@ def compare_scenes(
     seconds = {m: [] for m in methods}
     truths, index_scores, probabilities, trf_other = [], [], [], []
     for number, scene in enumerate(progress(scenes, len(scenes), "compare", enabled=show_progress)):
-        visual, thermal, truth = _load_scene(scene)
+        loaded = load_scene(scene)
+        visual, thermal, truth = loaded.visual, loaded.ir, loaded.mask
         red = visual[:, :, 0]
         truths.append(truth)
         mask, spent = _timed(trf.mndvi_mask, visual, thermal)
@@ -241,12 +216,10 @@ def compare_scenes(
                     np.repeat(np.clip(thermal, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2),
                     "IR",
                 ),
-                _labelled(_overlay(visual, None, truth), "truth"),
+                _labelled(overlay(visual, None, truth), "truth"),
             ]
-            panels += [_labelled(_overlay(visual, preds[m][-1], truth), labels[m]) for m in methods]
-            write_png_atomic(
-                out / "overlays" / f"{scene.name}.png", np.concatenate(panels, axis=1)[:, :, ::-1]
-            )
+            panels += [_labelled(overlay(visual, preds[m][-1], truth), labels[m]) for m in methods]
+            write_png(out / "overlays" / f"{scene.name}.png", np.concatenate(panels, axis=1))
 
     table = {}
     for method in methods:

@@ -42,13 +42,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deepfusenet.scenes.scene_patches import (
-    build_patches,
-    discover_scenes,
-    parse_split_spec,
-    write_scene,
-)
+from deepfusenet.scenes.scene_patches import build_patches, parse_split_spec
 from preprocessing.atomic_io import write_json_atomic
+from preprocessing.scene_io import discover_scenes, read_mask, write_scene
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("DEEPFUSENET_SHARED", REPO.parent / "shared"))
@@ -127,7 +123,6 @@ def choose_threshold(
 ) -> dict:
     """The DeepFuseNet probability threshold of highest pooled IoU on ``scenes`` (validation)."""
     from deepfusenet.scenes.scene_masks import progress, scene_probability_map
-    from deepfusenet.scenes.scene_patches import read_mask
     from preprocessing import metrics
 
     found = discover_scenes(scenes)
@@ -143,7 +138,7 @@ def choose_threshold(
                 centre=centre,
             )
         )
-        truths.append(read_mask(scene.mask) != 0)
+        truths.append(read_mask(scene.mask))
     grid = np.round(np.arange(0.05, 0.951, 0.05), 2)
     ious = [metrics.pooled_metrics([p > t for p in probabilities], truths)["iou"] for t in grid]
     best = int(np.nanargmax(ious))

@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from deepfusenet.runtime.windows import extract_windows, pool_to_pixels, window_origins
-from deepfusenet.scenes.scene_patches import Scene, discover_scenes, write_png_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
+from preprocessing.scene_io import Scene, discover_scenes, write_png
 
 MODEL_FILE = "deepfusenet.keras"
 RUN_FILE = "run.json"
@@ -260,7 +260,7 @@ def scene_probability_map(
     Parameters
     ----------
     classifier : from :func:`load_classifier`
-    scene : a :class:`deepfusenet.scenes.scene_patches.Scene`; ``scene.visual`` is read with
+    scene : a :class:`preprocessing.scene_io.Scene`; ``scene.visual`` is read with
         :func:`~preprocessing.image_io.read_visual`, ``scene.ir`` with
         :func:`~preprocessing.image_io.read_thermal`
     window, stride, batch_size, centre : as in :func:`vegetation_probability_map`
@@ -361,10 +361,10 @@ def mask_scenes(
             centre=centre,
         )
         seconds[scene.name] = time.perf_counter() - started
-        write_png_atomic(
+        write_png(
             out / "probability" / f"{scene.name}.png", np.rint(probability * 255).astype(np.uint8)
         )
-        write_png_atomic(
+        write_png(
             out / "masks" / f"{scene.name}.png",
             np.where(probability > threshold, 255, 0).astype(np.uint8),
         )

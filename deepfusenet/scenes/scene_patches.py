@@ -15,8 +15,10 @@ Labels
   ``--class-names 0=non_vegetation,1=grass,2=trees``; without it id 0 is ``non_vegetation`` and id
   ``k`` is ``class_k``. An id found in a mask but absent from ``--class-names`` is an error.
 - ``--label-region K`` labels a window by its central K x K pixels instead of all of it (a
-  window then says what is at its centre; scene masks pool such a model's answers over the same
-  centres, ``--centre K``, for masks at the resolution of the stride).
+  window then says what is at its centre). ``patches.json`` records it; training copies it into
+  ``run.json`` and export into the ONNX metadata, and scene masks and the robot runtime pool such a
+  model's answers over the same centres (masks at the resolution of the stride) without being
+  told again.
 - ``--min-purity P`` drops windows whose winning class covers less than the fraction ``P`` of the
   window (mixed windows teach the network little and blur its decision).
 
@@ -37,112 +39,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
-import shutil
 import sys
-import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from deepfusenet.runtime.windows import extract_windows, window_origins
-from preprocessing.atomic_io import write_bytes_atomic
-from preprocessing.image_io import (
-    images_by_stem,
-    read_mask_ids,
-    read_thermal,
-    read_visual,
-    resize_square,
-)
+from preprocessing.image_io import read_mask_ids, resize_square
+from preprocessing.scene_io import Scene, discover_scenes, load_scene, staged_folder, write_png
 
 SPLITS = ("train", "val", "test")
 VEGETATION = "vegetation"
 NON_VEGETATION = "non_vegetation"
 MANIFEST = "patches.json"
-
-
-@dataclass(frozen=True)
-class Scene:
-    """One scene of the scene layout: the visual, IR and (optional) mask files of one name."""
-
-    name: str
-    visual: Path
-    ir: Path
-    mask: Path | None
-
-
-def _images_by_stem(folder: Path, problems: list[str]) -> dict[str, Path]:
-    files, duplicates = images_by_stem(folder)
-    for kept, skipped in duplicates:
-        problems.append(
-            f"{folder}: two files share the name {kept.stem!r}: {kept.name}, {skipped.name}"
-        )
-    return files
-
-
-def discover_scenes(root: str | Path, *, require_masks: bool = True) -> list[Scene]:
-    """Find the scenes of a scene-layout folder, matched by file stem.
-
-    Parameters
-    ----------
-    root : folder holding ``visual/``, ``ir/`` and (when ``require_masks``) ``masks/``
-    require_masks : whether every scene must have a mask
-
-    Returns
-    -------
-    scenes : list of :class:`Scene`, sorted by name.
-
-    Raises
-    ------
-    ValueError
-        Listing every problem: a missing folder, an empty folder, names present in one folder and
-        not another, two files with the same stem.
-    """
-    root = Path(root)
-    needed = ["visual", "ir"] + (["masks"] if require_masks else [])
-    problems: list[str] = []
-    if not root.is_dir():
-        raise ValueError(
-            f"scene folder {root} does not exist; expected a folder with {', '.join(f + '/' for f in needed)}"
-        )
-    missing = [name for name in needed if not (root / name).is_dir()]
-    if missing:
-        raise ValueError(
-            f"scene folder {root} lacks {', '.join(m + '/' for m in missing)}; the scene layout is "
-            "visual/<name>, ir/<name>, masks/<name> (single-channel PNG, non-zero = vegetation)"
-        )
-    folders = {name: _images_by_stem(root / name, problems) for name in needed}
-    has_masks = (root / "masks").is_dir()
-    masks = folders.get("masks") or (_images_by_stem(root / "masks", problems) if has_masks else {})
-    names = set(folders["visual"])
-    if not names:
-        problems.append(f"{root / 'visual'} holds no image files")
-    for folder in needed[1:]:
-        for name in sorted(names - set(folders[folder])):
-            problems.append(
-                f"{root / 'visual' / folders['visual'][name].name} has no partner in {root / folder}/"
-            )
-        for name in sorted(set(folders[folder]) - names):
-            problems.append(
-                f"{root / folder / folders[folder][name].name} has no partner in {root / 'visual'}/"
-            )
-    if problems:
-        raise ValueError(
-            f"scene folder {root} has {len(problems)} problem(s):\n  " + "\n  ".join(problems)
-        )
-    return [
-        Scene(name, folders["visual"][name], folders["ir"][name], masks.get(name))
-        for name in sorted(names)
-    ]
-
-
-def read_mask(path: str | Path) -> np.ndarray:
-    """Read a mask as stored: (H, W) integer ndarray (uint8 or uint16); see
-    :func:`preprocessing.image_io.read_mask_ids` (errors included)."""
-    return read_mask_ids(path)
 
 
 def scene_numbers(names: list[str]) -> dict[str, int]:
@@ -341,65 +251,10 @@ def label_windows(
     return [class_ids[int(ids[w])] for w in winners], purity
 
 
-def write_png_atomic(path: Path, image: np.ndarray) -> None:
-    """Encode ``image`` as PNG into a temporary file beside ``path``, then move it into place."""
-    ok, encoded = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"could not encode an image of shape {image.shape} for {path}")
-    write_bytes_atomic(path, encoded.tobytes())
-
-
-def write_scene(
-    root: str | Path,
-    name: str,
-    visual_rgb: np.ndarray,
-    ir: np.ndarray,
-    mask: np.ndarray | None = None,
-) -> Scene:
-    """Write one scene in the scene layout (``visual/``, ``ir/``, ``masks/`` PNG files named ``name``).
-
-    Parameters
-    ----------
-    root : scene-layout folder (created)
-    name : file stem
-    visual_rgb : (H, W, 3) uint8 RGB frame
-    ir : (H, W) uint8 or uint16 IR frame, written as it is
-    mask : (H, W) uint8 mask (non-zero = vegetation, or class ids), optional
-
-    Raises
-    ------
-    ValueError
-        Frames of other dtypes, shapes or sizes.
-    """
-    root = Path(root)
-    if visual_rgb.dtype != np.uint8 or visual_rgb.ndim != 3 or visual_rgb.shape[2] != 3:
-        raise ValueError(
-            f"scene {name}: visual must be (H, W, 3) uint8 RGB, got {visual_rgb.shape} {visual_rgb.dtype}"
-        )
-    if ir.ndim != 2 or ir.shape != visual_rgb.shape[:2] or ir.dtype not in (np.uint8, np.uint16):
-        raise ValueError(
-            f"scene {name}: IR must be (H, W) uint8/uint16 of the visual's size, got {ir.shape} {ir.dtype}"
-        )
-    if mask is not None and (mask.shape != ir.shape or mask.dtype != np.uint8):
-        raise ValueError(
-            f"scene {name}: mask must be (H, W) uint8 of the visual's size, got {mask.shape} {mask.dtype}"
-        )
-    write_png_atomic(root / "visual" / f"{name}.png", visual_rgb[:, :, ::-1])
-    write_png_atomic(root / "ir" / f"{name}.png", ir)
-    if mask is not None:
-        write_png_atomic(root / "masks" / f"{name}.png", mask)
-    return Scene(
-        name,
-        root / "visual" / f"{name}.png",
-        root / "ir" / f"{name}.png",
-        root / "masks" / f"{name}.png" if mask is not None else None,
-    )
-
-
 def _auto_class_ids(scenes: list[Scene]) -> dict[int, str]:
     ids: set[int] = set()
     for scene in scenes:
-        ids.update(int(v) for v in np.unique(read_mask(scene.mask)))
+        ids.update(int(v) for v in np.unique(read_mask_ids(scene.mask)))
     return {i: (NON_VEGETATION if i == 0 else f"class_{i}") for i in sorted(ids | {0})}
 
 
@@ -429,8 +284,7 @@ def build_patches(
     class_ids : None for binary masks, else mask id -> class name
     min_purity : drop windows whose winning class covers less than this fraction (0..1)
     label_region : label each window by its central ``label_region x label_region`` pixels only
-        (None: the whole window); pair it with the same ``centre`` in
-        :func:`deepfusenet.scenes.scene_masks.vegetation_probability_map`
+        (None: the whole window), recorded in ``patches.json`` for the models trained on it
     max_per_class : keep at most this many windows per class and split (seeded random choice);
         a dict gives the number per split (a split it does not name is not capped)
     patch_size : resize written patches to this side (None: keep ``window``)
@@ -471,15 +325,13 @@ def build_patches(
             "no scene is in the train split; give --split train:... or --split-fractions"
         )
     rng = np.random.default_rng(seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+    with staged_folder(out, replace=True) as staging:
         counts: dict[str, dict[str, int]] = {}
         for split, members in splits.items():
             chosen: dict[str, list[tuple[Scene, int, int]]] = {}
             for name in members:
                 scene = scenes[name]
-                mask = read_mask(scene.mask)
+                mask = read_mask_ids(scene.mask)
                 height, width = mask.shape
                 origins = (
                     window_origins(height, width, window, stride)
@@ -527,10 +379,6 @@ def build_patches(
             "counts": counts,
         }
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        _move_into_place(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return manifest
 
 
@@ -545,34 +393,17 @@ def _write_split(
             by_scene.setdefault(scene.name, []).append((label, row, col))
             scenes[scene.name] = scene
     for name, picks in sorted(by_scene.items()):
-        scene = scenes[name]
-        visual = read_visual(scene.visual)
-        thermal = np.clip(np.rint(read_thermal(scene.ir)), 0, 255).astype(np.uint8)
-        mask_shape = read_mask(scene.mask).shape
-        if visual.shape[:2] != mask_shape or thermal.shape != mask_shape:
-            raise ValueError(
-                f"scene {name}: visual {visual.shape[:2]}, IR {thermal.shape} and mask {mask_shape} "
-                "sizes differ; resize the IR frame and mask to the visual frame first"
-            )
+        loaded = load_scene(scenes[name])
+        visual = loaded.visual
+        thermal = np.clip(np.rint(loaded.ir), 0, 255).astype(np.uint8)
         for label, row, col in picks:
             v = visual[row : row + window, col : col + window]
             t = thermal[row : row + window, col : col + window]
             if patch_size:
                 v, t = resize_square(v, patch_size), resize_square(t, patch_size)
             stem = f"{name}_r{row:05d}_c{col:05d}.png"
-            write_png_atomic(staging / "images" / split / label / stem, v[:, :, ::-1])
-            write_png_atomic(staging / "IRimages" / split / label / stem, t)
-
-
-def _move_into_place(staging: Path, out: Path) -> None:
-    """Replace ``out`` by the finished ``staging`` folder (the old one is removed only afterwards)."""
-    if out.exists():
-        trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-        os.replace(out, trash / out.name)
-        os.replace(staging, out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(staging, out)
+            write_png(staging / "images" / split / label / stem, v)
+            write_png(staging / "IRimages" / split / label / stem, t)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -108,3 +108,11 @@ def test_module_imports_nothing_heavy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout.replace("'", '"')) == []
+
+
+def test_the_written_file_gets_the_mode_of_a_plain_open_not_the_private_temporary(tmp_path):
+    plain = tmp_path / "plain.bin"
+    plain.write_bytes(b"x")
+    atomic = write_bytes_atomic(tmp_path / "atomic.bin", b"x")
+    assert (atomic.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)
+    assert (atomic.stat().st_mode & 0o777) != 0o600 or (plain.stat().st_mode & 0o777) == 0o600

@@ -8,7 +8,7 @@ import pytest
 
 from plants18.generate import generate_sample
 from preprocessing.metrics import pooled_metrics
-from preprocessing.scene_io import discover_scenes, load_scene
+from preprocessing.scene_io import load_scene, pair_scene_folders
 from preprocessing.trf import mndvi_mask, trf_mask
 
 
@@ -20,7 +20,7 @@ def scenes_by_time(tmp_path_factory):
         train=1, val=1, test=1, n_scenes=4, n_donuts=1, time_of_day="both", seed=0,
     )  # fmt: skip
     folder = root / "scenes"
-    scenes = discover_scenes(folder / "visual", folder / "ir", folder / "masks")
+    scenes = pair_scene_folders(folder / "visual", folder / "ir", folder / "masks")
     loaded = [load_scene(scene) for scene in scenes]
     by_time = {
         when: [s for s in loaded if s.name.endswith(f"_{when}")] for when in ("day", "night")

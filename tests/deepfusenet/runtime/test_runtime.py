@@ -24,10 +24,10 @@ from deepfusenet.runtime.vegetation_runtime import (
     VegetationRuntime,
     frame_pairs,
     main,
-    overlay,
     to_model_input,
 )
 from preprocessing.image_io import THERMAL_NORMALISATION, resize_square
+from preprocessing.scene_io import overlay
 
 REPO = Path(__file__).resolve().parents[3]
 SIZE = 8
@@ -282,7 +282,7 @@ def test_unpaired_frames_are_named(tmp_path):
     _write(tmp_path / "v" / "one.png", np.zeros((4, 4), np.uint8))
     _write(tmp_path / "v" / "two.png", np.zeros((4, 4), np.uint8))
     _write(tmp_path / "t" / "one.png", np.zeros((4, 4), np.uint8))
-    with pytest.raises(ValueError, match=r"without a partner.*two\.png"):
+    with pytest.raises(ValueError, match=r"have no IR image in .*: two\.png"):
         frame_pairs(tmp_path / "v", tmp_path / "t")
 
 
@@ -291,7 +291,7 @@ def test_frames_sharing_a_stem_are_refused(tmp_path):
     for name in ("one.png", "one.jpg"):
         _write(tmp_path / "v" / name, np.zeros((4, 4), np.uint8))
     _write(tmp_path / "t" / "one.png", np.zeros((4, 4), np.uint8))
-    with pytest.raises(ValueError, match=r"sharing a name.*one\.jpg and .*one\.png"):
+    with pytest.raises(ValueError, match=r"has two images named 'one' \(one\.jpg, one\.png\)"):
         frame_pairs(tmp_path / "v", tmp_path / "t")
 
 

@@ -11,8 +11,8 @@ from test_scene_masks import save_tiny_run  # the tiny Keras run folder of the s
 
 from deepfusenet.scenes.compare import best_fpr_at_tpr, compare_scenes, main
 from deepfusenet.scenes.scene_masks import WindowClassifier, vegetation_probability_map
-from deepfusenet.scenes.scene_patches import write_scene
 from preprocessing import indices, metrics
+from preprocessing.scene_io import write_scene
 
 SHAPE = (32, 48)
 

@@ -8,7 +8,7 @@ import pytest
 from test_scene_masks import red_fraction_classifier  # the NumPy stand-in classifier
 
 from deepfusenet.scenes.cwfid_experiment import choose_threshold, convert_cwfid, link_subset
-from deepfusenet.scenes.scene_patches import discover_scenes, write_scene
+from preprocessing.scene_io import discover_scenes, write_scene
 
 
 def test_conversion_follows_the_readme(shared, tmp_path):

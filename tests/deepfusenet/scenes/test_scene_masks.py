@@ -18,7 +18,7 @@ from deepfusenet.scenes.scene_masks import (
     scene_probability_map,
     vegetation_probability_map,
 )
-from deepfusenet.scenes.scene_patches import write_scene
+from preprocessing.scene_io import write_scene
 
 CLASSES = ["grass", "non_vegetation", "trees"]
 VEGETATION = ["grass", "trees"]

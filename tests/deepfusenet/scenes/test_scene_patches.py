@@ -11,14 +11,13 @@ import pytest
 
 from deepfusenet.scenes.scene_patches import (
     build_patches,
-    discover_scenes,
     label_windows,
     main,
     parse_class_names,
     parse_split_spec,
     split_by_fractions,
-    write_scene,
 )
+from preprocessing.scene_io import discover_scenes, write_scene
 
 SIZE = (16, 24)  # H, W: 2 x 3 windows of 8
 
@@ -173,7 +172,8 @@ def test_discover_scenes_lists_every_problem(tmp_path):
     with pytest.raises(ValueError, match=r"3 problem\(s\)") as caught:
         discover_scenes(root)
     text = str(caught.value)
-    assert "002.png has no partner in" in text and "009.png has no partner" in text
+    assert "visual image(s) have no IR image in" in text and ": 002.png" in text
+    assert "mask image(s) have no visual image in" in text and ": 009.png" in text
     (tmp_path / "lonely" / "visual").mkdir(parents=True)
     (tmp_path / "lonely" / "ir").mkdir()
     with pytest.raises(ValueError, match="lacks masks/"):
@@ -182,7 +182,7 @@ def test_discover_scenes_lists_every_problem(tmp_path):
         discover_scenes(tmp_path / "nowhere")
     twice = make_scenes(tmp_path / "twice", count=1)
     cv2.imwrite(str(twice / "ir" / "001.bmp"), np.zeros(SIZE, np.uint8))
-    with pytest.raises(ValueError, match=r"two files share the name '001': 001.bmp, 001.png"):
+    with pytest.raises(ValueError, match=r"has two images named '001' \(001.bmp, 001.png\)"):
         discover_scenes(twice)
 
 
