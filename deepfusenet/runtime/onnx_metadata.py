@@ -62,6 +62,10 @@ class ModelInfo:
     input_layout, pixel_range, channel_order : how to feed the inputs
     versions : library versions that produced the file (keras, tensorflow, tf2onnx, ...)
     extra : anything else worth keeping (backbone, data fingerprint, source model file, ...)
+    label_region : the side of the central square whose mask labelled each training window, in
+        pixels of the training window (``patches.json`` -> ``run.json`` ``label_region``); the
+        windowed inference pools each window's answer over that centre. None (key
+        ``deepfusenet.label_region`` absent): the whole window
     """
 
     model_kind: str
@@ -78,6 +82,7 @@ class ModelInfo:
     channel_order: Mapping[str, str] = field(default_factory=lambda: dict(CHANNEL_ORDER))
     versions: Mapping[str, str] = field(default_factory=dict)
     extra: Mapping[str, str] = field(default_factory=dict)
+    label_region: int | None = None
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -98,6 +103,11 @@ class ModelInfo:
         if int(self.image_size) < 1:
             raise ValueError(
                 f"image_size must be a positive number of pixels, got {self.image_size}"
+            )
+        if self.label_region is not None and int(self.label_region) < 1:
+            raise ValueError(
+                f"label_region must be a positive number of pixels or absent, got "
+                f"{self.label_region}"
             )
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision {self.precision!r} is not one of {PRECISIONS}")
@@ -126,6 +136,8 @@ class ModelInfo:
             "versions": dict(self.versions),
             "extra": dict(self.extra),
         }
+        if self.label_region is not None:
+            values["label_region"] = str(int(self.label_region))
         return {
             PREFIX + key: value if isinstance(value, str) else json.dumps(value)
             for key, value in values.items()
@@ -160,6 +172,8 @@ class ModelInfo:
             for key in _JSON_OBJECTS:
                 parsed[key] = json.loads(ours.get(key, "{}"))
             parsed["image_size"] = int(ours["image_size"])
+            if "label_region" in ours:
+                parsed["label_region"] = int(ours["label_region"])
         except (json.JSONDecodeError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: malformed DeepFuseNet metadata ({error})") from None
         scalars = ("model_kind", "output", "input_layout", "pixel_range")

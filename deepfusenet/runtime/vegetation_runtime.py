@@ -1,23 +1,24 @@
 """The robot runtime: vegetation masks from a visual + thermal frame pair with an exported model.
 
 Imports onnxruntime, NumPy, OpenCV and the kit's TensorFlow-free modules only (``image_io``,
-``windows``, ``onnx_metadata``, ``preprocessing.omni``, ``preprocessing.scene_io``): it runs where
-TensorFlow is not installed.
-Every setting (classes, vegetation classes, input names and size) comes from the ONNX file's
-metadata, written by ``export.py``.
+``windowed_inference``, ``onnx_metadata``, ``preprocessing.omni``, ``preprocessing.scene_io``): it
+runs where TensorFlow is not installed.
+Every setting (classes, vegetation classes, input names and size, label region) comes from the
+ONNX file's metadata, written by ``export.py``.
 
 Pipeline per frame pair: read (``image_io.read_visual`` / ``read_thermal``, i.e. the kit's thermal
 normalisation) -> optionally unwrap both O-D donut frames to panoramas (``preprocessing.omni``) ->
-cut square windows (``windows.window_origins`` / ``extract_windows``), resize each to the model's
-``S x S`` -> one batched onnxruntime call per ``batch_size`` windows -> each window's vegetation
-probability (sum of softmax over the vegetation classes) averaged over the pixels it covers
-(``windows.pool_to_pixels``) -> mask = probability > threshold (the rule scene_masks and compare evaluate).
+the kit's one windowed-inference loop, :func:`deepfusenet.runtime.windowed_inference.probability_map`
+(padding, windows resized to the model's ``S x S``, one batched onnxruntime call per
+``batch_size`` windows, each window's vegetation probability averaged over the pixels it covers,
+or over its central label region for a model trained on window centres) -> mask = probability >
+threshold. ``scene_masks`` and ``compare`` run the same loop, so this mask is the one they measure.
 
 CLI::
 
     python -m deepfusenet.runtime --model deepfusenet.onnx --visual V --thermal T --out DIR \\
-        [--calib calib.json | --center CX,CY --r-inner R --r-outer R | --geometry geometry.json] \\
-        [--window PX --stride PX --threshold P]
+        [--calib calib.json | --donut-centre CX,CY --r-inner R --r-outer R | --geometry geometry.json] \\
+        [--window PX --stride PX --label-region PX --threshold P]
 
 ``V`` / ``T`` are two files or two folders (frames paired by file stem). ``DIR`` receives
 ``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``.
@@ -37,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deepfusenet.runtime import windowed_inference
 from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
-from deepfusenet.runtime.windows import extract_windows, pool_to_pixels, window_origins
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
 from preprocessing.scene_io import overlay, pair_scene_folders, write_png
@@ -182,13 +183,6 @@ class VegetationRuntime:
         probabilities = self.predict_pair(visual_rgb, thermal)
         return probabilities[:, self.info.vegetation_indices].sum(axis=1)
 
-    def _window_geometry(
-        self, shape: tuple[int, int], window: int | None, stride: int | None
-    ) -> tuple[int, int]:
-        window = int(window) if window else min(self.image_size, *shape)
-        stride = int(stride) if stride else max(1, window // 2)
-        return window, stride
-
     def probability_map(
         self,
         visual_rgb: np.ndarray,
@@ -196,6 +190,7 @@ class VegetationRuntime:
         *,
         window: int | None = None,
         stride: int | None = None,
+        label_region: int | None = None,
     ) -> np.ndarray:
         """Per-pixel vegetation probability over a frame (or panorama), from sliding windows.
 
@@ -203,32 +198,33 @@ class VegetationRuntime:
         ----------
         visual_rgb : (H, W, 3) RGB frame
         thermal : (H, W) normalised thermal frame, registered with ``visual_rgb``
-        window : window side in frame pixels (default: the model's ``S``, or the frame's shorter
-            side when smaller); each window is resized to ``S x S``
+        window : window side in frame pixels (default: the model's ``S``; a smaller frame is
+            padded by edge replication); each window is resized to ``S x S``
         stride : step between windows in pixels (default ``window // 2``)
+        label_region : pool over each window's central ``label_region`` pixels (default: the
+            model's ``info.label_region``, else the whole window)
 
         Returns
         -------
-        (H, W) float32 ndarray in [0, 1]: the mean probability of the windows covering each pixel.
+        (H, W) float32 ndarray in [0, 1]: the mean probability of the windows (or window centres)
+        covering each pixel; :func:`deepfusenet.runtime.windowed_inference.probability_map`.
 
         Raises
         ------
         ValueError
-            Frames of different sizes, or a window larger than the frame.
+            Frames of different sizes, or windowing arguments that loop refuses.
         """
-        visual_rgb, thermal = np.asarray(visual_rgb), np.asarray(thermal)
-        shape = visual_rgb.shape[:2]
-        if thermal.shape[:2] != shape:
-            raise ValueError(
-                f"visual frame {visual_rgb.shape[:2]} and thermal frame {thermal.shape[:2]} differ "
-                "in size; register / resize them to the same pixel grid first"
-            )
-        window, stride = self._window_geometry(shape, window, stride)
-        origins = window_origins(shape[0], shape[1], window, stride)
-        scores = self.vegetation_probability(
-            extract_windows(visual_rgb, origins, window), extract_windows(thermal, origins, window)
+        return windowed_inference.probability_map(
+            self.vegetation_probability,
+            visual_rgb,
+            thermal,
+            image_size=self.image_size,
+            window=window,
+            stride=stride,
+            batch_size=self.batch_size,
+            label_region=label_region,
+            trained_label_region=self.info.label_region,
         )
-        return pool_to_pixels(scores, origins, window, shape)
 
     def vegetation_mask(
         self,
@@ -237,11 +233,14 @@ class VegetationRuntime:
         *,
         window: int | None = None,
         stride: int | None = None,
+        label_region: int | None = None,
         threshold: float = DEFAULT_THRESHOLD,
     ) -> np.ndarray:
         """(H, W) bool mask, True where :meth:`probability_map` > ``threshold``."""
-        probability = self.probability_map(visual_rgb, thermal, window=window, stride=stride)
-        return np.nan_to_num(probability, nan=0.0) > threshold
+        probability = self.probability_map(
+            visual_rgb, thermal, window=window, stride=stride, label_region=label_region
+        )
+        return probability > threshold
 
 
 def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
@@ -315,6 +314,7 @@ def process_frames(
     unwrapper: Unwrapper | None = None,
     window: int | None = None,
     stride: int | None = None,
+    label_region: int | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     echo: bool = True,
 ) -> list[FrameTiming]:
@@ -328,16 +328,18 @@ def process_frames(
         if unwrapper is not None:
             visual, thermal = unwrapper(name, visual, thermal)
         unwrap_done = time.perf_counter()
-        probability = runtime.probability_map(visual, thermal, window=window, stride=stride)
-        mask = np.nan_to_num(probability, nan=0.0) > threshold
+        probability = runtime.probability_map(
+            visual, thermal, window=window, stride=stride, label_region=label_region
+        )
+        mask = probability > threshold
         infer_done = time.perf_counter()
         write_png(out_dir / f"{name}_mask.png", mask.astype(np.uint8) * 255)
         write_png(out_dir / f"{name}_overlay.png", overlay(visual, mask))
         end = time.perf_counter()
-        size, step = runtime._window_geometry(mask.shape, window, stride)
+        size, step = windowed_inference.resolve_windows(runtime.image_size, window, stride)
         timing = FrameTiming(
             name=name,
-            windows=len(window_origins(mask.shape[0], mask.shape[1], size, step)),
+            windows=len(windowed_inference.frame_window_origins(mask.shape, size, step)),
             read_s=read_done - start,
             unwrap_s=unwrap_done - read_done,
             infer_s=infer_done - unwrap_done,
@@ -380,12 +382,12 @@ def write_timings(
     write_bytes_atomic(out_dir / "timing.csv", buffer.getvalue().encode())
 
 
-def _parse_center(text: str) -> tuple[float, float]:
+def _parse_donut_centre(text: str) -> tuple[float, float]:
     try:
         cx, cy = (float(part) for part in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"--center expects 'cx,cy' in pixels, got {text!r}"
+            f"--donut-centre expects 'cx,cy' in pixels, got {text!r}"
         ) from None
     return cx, cy
 
@@ -414,7 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument(
         "--calib", type=Path, help="calib.json (centre from K, radii from 'unwrap')"
     )
-    source.add_argument("--center", type=_parse_center, help="donut centre 'cx,cy' in pixels")
+    source.add_argument(
+        "--donut-centre", type=_parse_donut_centre, help="donut centre 'cx,cy' in pixels"
+    )
     source.add_argument(
         "--geometry", type=Path, help="geometry.json: {frame name: {center, r_inner, r_outer}}"
     )
@@ -426,6 +430,12 @@ def build_parser() -> argparse.ArgumentParser:
     window_group = parser.add_argument_group("windows")
     window_group.add_argument("--window", type=int, help="window side in pixels (default: model S)")
     window_group.add_argument("--stride", type=int, help="window step in pixels (default window/2)")
+    window_group.add_argument(
+        "--label-region",
+        type=int,
+        help="pool over each window's central N x N pixels (default: the model's label region "
+        "from its metadata, else the whole window)",
+    )
     window_group.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD)
     window_group.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
     window_group.add_argument("--threads", type=int, help="onnxruntime threads (default: all)")
@@ -441,11 +451,11 @@ def _unwrapper(args: argparse.Namespace) -> Unwrapper | None:
             args.calib, r_inner=args.r_inner, r_outer=args.r_outer
         )
         return Unwrapper(geometry, shape)
-    if args.center is not None:
+    if args.donut_centre is not None:
         if args.r_inner is None or args.r_outer is None:
-            raise ValueError("--center needs --r-inner and --r-outer (pixels)")
+            raise ValueError("--donut-centre needs --r-inner and --r-outer (pixels)")
         return Unwrapper(
-            {"center": args.center, "r_inner": args.r_inner, "r_outer": args.r_outer}, shape
+            {"center": args.donut_centre, "r_inner": args.r_inner, "r_outer": args.r_outer}, shape
         )
     if args.geometry is not None:
         try:
@@ -456,7 +466,7 @@ def _unwrapper(args: argparse.Namespace) -> Unwrapper | None:
             ) from None
         return Unwrapper(geometry, shape)
     if args.r_inner is not None or args.r_outer is not None:
-        raise ValueError("--r-inner / --r-outer need --center or --calib")
+        raise ValueError("--r-inner / --r-outer need --donut-centre or --calib")
     return None
 
 
@@ -473,6 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             unwrapper=_unwrapper(args),
             window=args.window,
             stride=args.stride,
+            label_region=args.label_region,
             threshold=args.threshold,
         )
     except ValueError as error:

@@ -35,11 +35,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deepfusenet.runtime.windowed_inference import progress, resolve_label_region, resolve_windows
 from deepfusenet.scenes.scene_masks import (
     WindowClassifier,
     add_windowing_options,
     load_classifier,
-    progress,
     vegetation_probability_map,
 )
 from deepfusenet.training.run_folder import json_safe
@@ -120,7 +120,7 @@ def compare_scenes(
     stride: int | None = None,
     threshold: float = 0.5,
     batch_size: int = 32,
-    centre: int | None = None,
+    label_region: int | None = None,
     index_threshold: float | None = None,
     index_name: str = "MNDVI",
     time_of_day: str = "day",
@@ -135,7 +135,8 @@ def compare_scenes(
     classifier : from :func:`deepfusenet.scenes.scene_masks.load_classifier`
     scenes_root : scene-layout folder with masks
     out : output folder
-    window, stride, batch_size, centre : DeepFuseNet windowing (see ``vegetation_probability_map``)
+    window, stride, batch_size, label_region : DeepFuseNet windowing (see
+        ``vegetation_probability_map``; the label region defaults to the model's own)
     threshold : DeepFuseNet operating point, ``probability > threshold``
     index_threshold : also report ``index > index_threshold`` (None: no such row)
     index_name : what to call the index (``NDVI`` when the IR band is near-infrared)
@@ -157,6 +158,7 @@ def compare_scenes(
         raise ValueError(
             f"--fusion {fusion!r} must be intersection|union and --time-of-day {time_of_day!r} day|night|auto"
         )
+    used_window, used_stride = resolve_windows(classifier.image_size, window, stride)
     scenes = discover_scenes(scenes_root, require_masks=True)
     out = Path(out)
     methods = (
@@ -204,7 +206,7 @@ def compare_scenes(
             window=window,
             stride=stride,
             batch_size=batch_size,
-            centre=centre,
+            label_region=label_region,
         )
         probabilities.append(probability)
         preds["deepfusenet"].append(probability > threshold)
@@ -254,10 +256,12 @@ def compare_scenes(
         "scene_names": [scene.name for scene in scenes],
         "model": classifier.source,
         "settings": {
-            "window": window or classifier.image_size,
-            "stride": stride or max(1, (window or classifier.image_size) // 2),
+            "window": used_window,
+            "stride": used_stride,
             "threshold": threshold,
-            "centre": centre,
+            "label_region": resolve_label_region(
+                used_window, label_region, classifier.label_region
+            ),
             "index_threshold": index_threshold,
             "fusion": fusion,
             "time_of_day": time_of_day,
@@ -403,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     args, unknown = build_parser().parse_known_args(argv)
     if unknown:
         print(
-            f"error: the comparison does not take {' '.join(unknown)}; its options: --run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, --centre, --index-threshold, --index-name, --time-of-day, --fusion, --overlays",
+            f"error: the comparison does not take {' '.join(unknown)}; its options: --run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, --label-region, --index-threshold, --index-name, --time-of-day, --fusion, --overlays",
             file=sys.stderr,
         )
         return 2
@@ -418,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             stride=args.stride,
             threshold=args.threshold,
             batch_size=args.batch_size,
-            centre=args.centre,
+            label_region=args.label_region,
             index_threshold=args.index_threshold,
             index_name=args.index_name,
             time_of_day=args.time_of_day,

@@ -119,10 +119,11 @@ def choose_threshold(
     window: int,
     stride: int,
     batch_size: int,
-    centre: int | None = None,
+    label_region: int | None = None,
 ) -> dict:
     """The DeepFuseNet probability threshold of highest pooled IoU on ``scenes`` (validation)."""
-    from deepfusenet.scenes.scene_masks import progress, scene_probability_map
+    from deepfusenet.runtime.windowed_inference import progress
+    from deepfusenet.scenes.scene_masks import scene_probability_map
     from preprocessing import metrics
 
     found = discover_scenes(scenes)
@@ -135,7 +136,7 @@ def choose_threshold(
                 window=window,
                 stride=stride,
                 batch_size=batch_size,
-                centre=centre,
+                label_region=label_region,
             )
         )
         truths.append(read_mask(scene.mask))
@@ -263,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         window=args.window,
         stride=args.stride,
         batch_size=args.batch_size,
-        centre=args.label_region,
+        label_region=args.label_region,
     )
     record["seconds"]["choose_threshold"] = time.perf_counter() - started
     print(
@@ -279,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         stride=args.stride,
         threshold=record["operating_point"]["threshold"],
         batch_size=args.batch_size,
-        centre=args.label_region,
+        label_region=args.label_region,
         index_threshold=0.3,
         index_name="NDVI",
         show_progress=True,

@@ -1,20 +1,23 @@
 """Per-pixel vegetation probability and masks from a trained DeepFuseNet applied over whole scenes.
 
-The network classifies square windows; a scene is cut into overlapping windows
-(:func:`deepfusenet.runtime.windows.window_origins`), each window is resized to the model's input size,
-classified in batches, and its vegetation probability (the sum of the softmax over the run's
-``vegetation_classes``) is averaged over the pixels it covers
-(:func:`deepfusenet.runtime.windows.pool_to_pixels`). A mask is that probability at an operating point
-(``probability > threshold``, the same rule as the ROC curves of ``preprocessing.metrics``).
+The network classifies square windows; a scene goes through the kit's one windowed-inference loop,
+:func:`deepfusenet.runtime.windowed_inference.probability_map` (the robot runtime's too): windows
+placed over the frame (padded when smaller than a window), resized to the model's input size,
+classified in batches, and each window's vegetation probability (the sum of the softmax over the
+run's ``vegetation_classes``) averaged over the pixels it covers, or over its central label region
+for a model trained on windows labelled by their centre. A mask is that probability at an
+operating point (``probability > threshold``, the same rule as the ROC curves of
+``preprocessing.metrics``).
 
 Models: a run folder (``RUN/deepfusenet.keras`` + ``RUN/run.json``), a ``.keras`` file beside its
-``run.json``, or an ``.onnx`` export (class names, vegetation classes and input size read from its
-metadata). Keras is imported only for Keras models.
+``run.json``, or an ``.onnx`` export (class names, vegetation classes, input size and label region
+read from its metadata). Keras is imported only for Keras models. The label region is the model's
+own (run.json ``label_region``, ONNX ``deepfusenet.label_region``); ``--label-region`` overrides it.
 
 CLI::
 
     python -m deepfusenet.scenes.scene_masks --model RUN --scenes DIR --out DIR [--window N --stride N
-        --threshold 0.5 --batch-size 32]
+        --label-region N --threshold 0.5 --batch-size 32]
 
 writes ``OUT/probability/<name>.png`` (8-bit, 255 = probability 1) and ``OUT/masks/<name>.png``
 (255 = vegetation).
@@ -26,14 +29,15 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from deepfusenet.runtime.windows import extract_windows, pool_to_pixels, window_origins
-from preprocessing.image_io import read_thermal, read_visual, resize_square
+from deepfusenet.runtime import windowed_inference
+from deepfusenet.runtime.windowed_inference import progress
+from preprocessing.image_io import read_thermal, read_visual
 from preprocessing.scene_io import Scene, discover_scenes, write_png
 
 MODEL_FILE = "deepfusenet.keras"
@@ -52,6 +56,9 @@ class WindowClassifier:
     vegetation_classes : the classes whose probabilities add up to "vegetation"
     image_size : S, the side the model takes
     source : where it was loaded from (for reports)
+    label_region : the central square whose mask labelled each training window, in pixels of the
+        training window (run.json ``label_region`` / ONNX ``deepfusenet.label_region``); None:
+        the whole window
     """
 
     predict: Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -59,6 +66,7 @@ class WindowClassifier:
     vegetation_classes: list[str]
     image_size: int
     source: str
+    label_region: int | None = None
 
     def vegetation_probability(self, visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
         """(N,S,S,3) x 2 -> (N,) float32: the summed probability of the vegetation classes."""
@@ -91,10 +99,15 @@ def _keras_classifier(model_path: Path, run_path: Path) -> WindowClassifier:
         run = json.loads(run_path.read_text())
         classes, vegetation = list(run["classes"]), list(run["vegetation_classes"])
         image_size = int(run["image_size"])
+        label_region = run.get("label_region")
+        label_region = None if label_region is None else int(label_region)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(
-            f"{run_path} is not a run.json with classes, vegetation_classes, image_size: {error}"
+            f"{run_path} is not a run.json with classes, vegetation_classes, image_size (and an "
+            f"optional integer label_region): {error}"
         ) from None
+    if label_region is not None and label_region < 1:
+        raise ValueError(f"{run_path}: label_region {label_region} must be a positive pixel count")
     _check_classes(classes, vegetation, str(run_path))
     from deepfusenet.models.model_io import load_model
 
@@ -108,31 +121,27 @@ def _keras_classifier(model_path: Path, run_path: Path) -> WindowClassifier:
     def predict(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
         return np.asarray(model.predict_on_batch({"visual": visual, "thermal": thermal}))
 
-    return WindowClassifier(predict, classes, vegetation, image_size, str(model_path))
+    return WindowClassifier(predict, classes, vegetation, image_size, str(model_path), label_region)
 
 
 def _onnx_classifier(model_path: Path) -> WindowClassifier:
-    """An ONNX export run with onnxruntime; its settings come from the file's metadata."""
-    from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
+    """An ONNX export in the robot runtime; its settings come from the file's metadata."""
+    from deepfusenet.runtime.vegetation_runtime import VegetationRuntime
 
-    session = load_session(model_path)
-    info = ModelInfo.from_props(session.get_modelmeta().custom_metadata_map, source=str(model_path))
-    names = sorted(item.name for item in session.get_inputs())
+    # The windowed-inference loop batches the windows: one onnxruntime call per batch it sends.
+    runtime = VegetationRuntime(model_path, batch_size=sys.maxsize)
+    names = sorted(runtime.info.inputs)
     if names != ["thermal", "visual"]:
         raise ValueError(
             f"ONNX model {model_path} has inputs {names}; expected 'visual' and 'thermal'"
         )
-    output = session.get_outputs()[0].name
-
-    def predict(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
-        return session.run([output], {"visual": visual, "thermal": thermal})[0]
-
     return WindowClassifier(
-        predict,
-        list(info.classes),
-        list(info.vegetation_classes),
-        int(info.image_size),
+        runtime.predict_pair,
+        list(runtime.info.classes),
+        list(runtime.info.vegetation_classes),
+        runtime.image_size,
         str(model_path),
+        runtime.info.label_region,
     )
 
 
@@ -163,14 +172,6 @@ def load_classifier(path: str | Path) -> WindowClassifier:
     raise ValueError(f"model {path} is neither a run folder, a .keras file nor an .onnx file")
 
 
-def _resize_windows(windows: np.ndarray, size: int) -> np.ndarray:
-    """(N, W, W[, C]) -> (N, S, S[, C]) with :func:`~preprocessing.image_io.resize_square`, the
-    resize training applies to its pairs, in the windows' own dtype."""
-    if windows.shape[1] == size:
-        return windows
-    return np.stack([resize_square(w, size) for w in windows])
-
-
 def vegetation_probability_map(
     classifier: WindowClassifier,
     visual: np.ndarray,
@@ -179,9 +180,9 @@ def vegetation_probability_map(
     window: int | None = None,
     stride: int | None = None,
     batch_size: int = 32,
-    centre: int | None = None,
+    label_region: int | None = None,
 ) -> np.ndarray:
-    """Per-pixel vegetation probability of one scene.
+    """Per-pixel vegetation probability of one scene, by the windowed-inference loop.
 
     Parameters
     ----------
@@ -192,10 +193,10 @@ def vegetation_probability_map(
         the model's input size
     stride : window step in pixels (default: half the window)
     batch_size : windows per forward pass
-    centre : pool each window's probability over its central ``centre x centre`` pixels only (for
-        a model trained on windows labelled by their centre, ``scene_patches --label-region``);
-        pixels no centre covers (near the frame's edge) take the whole-window average. None: the
-        whole window.
+    label_region : pool each window's probability over its central ``label_region x
+        label_region`` pixels; pixels no centre covers (near the frame's edge) take the
+        whole-window average. Default: the model's own ``classifier.label_region`` (whole window
+        when it has none or it is not smaller than the window).
 
     Returns
     -------
@@ -206,44 +207,20 @@ def vegetation_probability_map(
     Raises
     ------
     ValueError
-        Mismatched frame sizes, non-positive window, stride or batch size, or a ``centre`` outside
-        1..window.
+        Mismatched frame sizes, non-positive window, stride or batch size, or a ``label_region``
+        outside 1..window (see :func:`deepfusenet.runtime.windowed_inference.probability_map`).
     """
-    window = int(window or classifier.image_size)
-    stride = int(stride or max(1, window // 2))
-    if centre is not None and not 0 < centre <= window:
-        raise ValueError(f"centre ({centre}) must lie in 1..window ({window})")
-    if window <= 0 or stride <= 0 or batch_size <= 0:
-        raise ValueError(
-            f"window ({window}), stride ({stride}) and batch size ({batch_size}) must be positive"
-        )
-    if visual.ndim != 3 or visual.shape[2] != 3 or thermal.shape != visual.shape[:2]:
-        raise ValueError(
-            f"visual {visual.shape} must be (H, W, 3) and thermal {thermal.shape} (H, W) of the same size"
-        )
-    height, width = thermal.shape
-    pad_rows, pad_cols = max(0, window - height), max(0, window - width)
-    if pad_rows or pad_cols:
-        visual = np.pad(visual, ((0, pad_rows), (0, pad_cols), (0, 0)), mode="edge")
-        thermal = np.pad(thermal, ((0, pad_rows), (0, pad_cols)), mode="edge")
-    origins = window_origins(thermal.shape[0], thermal.shape[1], window, stride)
-    scores = np.empty(len(origins), dtype=np.float32)
-    for start in range(0, len(origins), batch_size):
-        batch = origins[start : start + batch_size]
-        v = _resize_windows(extract_windows(visual, batch, window), classifier.image_size).astype(
-            np.float32
-        )
-        t = _resize_windows(
-            extract_windows(thermal.astype(np.float32), batch, window), classifier.image_size
-        )
-        t = np.repeat(t[..., None], 3, axis=3).astype(np.float32)
-        scores[start : start + len(batch)] = classifier.vegetation_probability(v, t)
-    pooled = pool_to_pixels(scores, origins, window, thermal.shape)
-    if centre is not None and centre != window:
-        inset = (window - centre) // 2
-        central = pool_to_pixels(scores, origins + inset, centre, thermal.shape)
-        pooled = np.where(np.isnan(central), pooled, central)
-    return np.clip(pooled[:height, :width], 0.0, 1.0)
+    return windowed_inference.probability_map(
+        classifier.vegetation_probability,
+        visual,
+        thermal,
+        image_size=classifier.image_size,
+        window=window,
+        stride=stride,
+        batch_size=batch_size,
+        label_region=label_region,
+        trained_label_region=classifier.label_region,
+    )
 
 
 def scene_probability_map(
@@ -253,7 +230,7 @@ def scene_probability_map(
     window: int | None = None,
     stride: int | None = None,
     batch_size: int = 32,
-    centre: int | None = None,
+    label_region: int | None = None,
 ) -> np.ndarray:
     """:func:`vegetation_probability_map` of a scene read from its files.
 
@@ -263,7 +240,7 @@ def scene_probability_map(
     scene : a :class:`preprocessing.scene_io.Scene`; ``scene.visual`` is read with
         :func:`~preprocessing.image_io.read_visual`, ``scene.ir`` with
         :func:`~preprocessing.image_io.read_thermal`
-    window, stride, batch_size, centre : as in :func:`vegetation_probability_map`
+    window, stride, batch_size, label_region : as in :func:`vegetation_probability_map`
 
     Returns
     -------
@@ -276,12 +253,12 @@ def scene_probability_map(
         window=window,
         stride=stride,
         batch_size=batch_size,
-        centre=centre,
+        label_region=label_region,
     )
 
 
 def add_windowing_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """Add ``--window``, ``--stride``, ``--batch-size`` and ``--centre`` (the arguments of
+    """Add ``--window``, ``--stride``, ``--batch-size`` and ``--label-region`` (the arguments of
     :func:`vegetation_probability_map`) to a command line, with the same defaults everywhere."""
     parser.add_argument(
         "--window", type=int, help="window side in scene pixels (default: model input size)"
@@ -289,34 +266,11 @@ def add_windowing_options(parser: argparse.ArgumentParser | argparse._ArgumentGr
     parser.add_argument("--stride", type=int, help="window step (default: half the window)")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument(
-        "--centre", type=int, help="pool over the central N x N pixels (models from --label-region)"
+        "--label-region",
+        type=int,
+        help="pool over each window's central N x N pixels (default: the model's label region "
+        "from run.json / the ONNX metadata, else the whole window)",
     )
-
-
-def progress(items: Iterable, total: int, label: str, *, enabled: bool | None = None) -> Iterator:
-    """Yield ``items`` while drawing a progress bar on stderr.
-
-    ``enabled=None`` draws it for 5 items or more. On a terminal the bar redraws in place; in a
-    log file it prints a line at every tenth of the way.
-    """
-    show = total >= 5 if enabled is None else enabled
-    tty = sys.stderr.isatty()
-    started = time.perf_counter()
-    last_tenth = -1
-    for done, item in enumerate(items, start=1):
-        yield item
-        if not show:
-            continue
-        elapsed = time.perf_counter() - started
-        eta = elapsed / done * (total - done)
-        filled = int(30 * done / max(total, 1))
-        line = f"{label} [{'#' * filled}{'.' * (30 - filled)}] {done}/{total} {elapsed:.0f}s, ~{eta:.0f}s left"
-        tenth = int(10 * done / max(total, 1))
-        if tty:
-            print("\r" + line, end="\n" if done == total else "", file=sys.stderr, flush=True)
-        elif tenth != last_tenth:
-            print(line, file=sys.stderr, flush=True)
-        last_tenth = tenth
 
 
 def mask_scenes(
@@ -328,7 +282,7 @@ def mask_scenes(
     stride: int | None = None,
     threshold: float = 0.5,
     batch_size: int = 32,
-    centre: int | None = None,
+    label_region: int | None = None,
     show_progress: bool | None = None,
 ) -> dict[str, float]:
     """Write the probability map and mask of every scene in a folder (masks/ not needed).
@@ -358,7 +312,7 @@ def mask_scenes(
             window=window,
             stride=stride,
             batch_size=batch_size,
-            centre=centre,
+            label_region=label_region,
         )
         seconds[scene.name] = time.perf_counter() - started
         write_png(
@@ -395,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
             stride=args.stride,
             threshold=args.threshold,
             batch_size=args.batch_size,
-            centre=args.centre,
+            label_region=args.label_region,
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -127,3 +127,17 @@ def test_inconsistent_runs_are_refused():
         info(vegetation_classes=())
     with pytest.raises(ValueError, match="precision 'int4'"):
         info(precision="int4")
+
+
+def test_label_region_is_optional_and_round_trips():
+    whole = info()
+    assert whole.label_region is None and PREFIX + "label_region" not in whole.to_props()
+    assert ModelInfo.from_props(whole.to_props()).label_region is None  # absent = whole window
+    centre = info(label_region=12)
+    props = centre.to_props()
+    assert props[PREFIX + "label_region"] == "12"
+    assert ModelInfo.from_props(props) == centre
+    with pytest.raises(ValueError, match="malformed"):
+        ModelInfo.from_props({**props, PREFIX + "label_region": "twelve"})
+    with pytest.raises(ValueError, match="label_region must be a positive number of pixels"):
+        info(label_region=0)

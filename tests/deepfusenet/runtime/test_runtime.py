@@ -42,8 +42,10 @@ def write_colour_model(
     vegetation_classes=("vegetation",),
     inputs=("visual", "thermal"),
     image_size=SIZE,
+    label_region=None,
 ) -> Path:
-    """ONNX file: classes [non_vegetation, vegetation], vegetation logit from green minus red."""
+    """ONNX file: classes [non_vegetation, vegetation], vegetation logit from green minus red;
+    ``label_region`` goes into the metadata as a centre-trained model's would."""
     nodes, reduced = [], []
     for name in inputs:
         nodes.append(
@@ -77,6 +79,7 @@ def write_colour_model(
         image_size=image_size,
         thermal_normalisation=THERMAL_NORMALISATION,
         weights="none",
+        label_region=label_region,
     )
     write_metadata(model, info)
     onnx.save(model, str(path))
@@ -242,14 +245,14 @@ def donut_pair(tmp_path: Path) -> tuple[Path, Path]:
     return _write(tmp_path / "donut.png", visual), _write(tmp_path / "donut_ir.png", thermal)
 
 
-@pytest.mark.parametrize("geometry_source", ["center", "calib", "geometry"])
+@pytest.mark.parametrize("geometry_source", ["donut_centre", "calib", "geometry"])
 def test_cli_unwraps_donut_frames_first(tmp_path, model_path, geometry_source):
     visual, thermal = donut_pair(tmp_path)
     argv = ["--model", str(model_path), "--visual", str(visual), "--thermal", str(thermal)]
     argv += ["--out", str(tmp_path / "out"), "--panorama", "16,64", "--window", "16"]
     argv += ["--stride", "16"]
-    if geometry_source == "center":
-        argv += ["--center", "32,32", "--r-inner", "5", "--r-outer", "30"]
+    if geometry_source == "donut_centre":
+        argv += ["--donut-centre", "32,32", "--r-inner", "5", "--r-outer", "30"]
     elif geometry_source == "calib":
         calib = {
             "K": [[100, 0, 32], [0, 100, 32], [0, 0, 1]],
@@ -273,8 +276,8 @@ def test_cli_reports_bad_input(tmp_path, model_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "o")]) == 2
     assert "must both be files or both be folders" in capsys.readouterr().err
     argv = ["--model", str(model_path), "--visual", str(visual), "--thermal", str(thermal)]
-    assert main([*argv, "--out", str(tmp_path / "o"), "--center", "32,32"]) == 2
-    assert "--center needs --r-inner and --r-outer" in capsys.readouterr().err
+    assert main([*argv, "--out", str(tmp_path / "o"), "--donut-centre", "32,32"]) == 2
+    assert "--donut-centre needs --r-inner and --r-outer" in capsys.readouterr().err
 
 
 def test_unpaired_frames_are_named(tmp_path):
@@ -313,7 +316,7 @@ def test_runtime_cli_runs_where_tensorflow_cannot_be_imported(tmp_path, model_pa
         "from deepfusenet.runtime.vegetation_runtime import main; sys.exit(main(sys.argv[1:]))"
     )
     argv = ["--model", str(model_path), "--visual", str(visual), "--thermal", str(thermal)]
-    argv += ["--out", str(tmp_path / "out"), "--center", "32,32", "--r-inner", "5"]
+    argv += ["--out", str(tmp_path / "out"), "--donut-centre", "32,32", "--r-inner", "5"]
     argv += ["--r-outer", "30", "--panorama", "16,64"]
     result = subprocess.run(
         [sys.executable, "-c", code, *argv], cwd=REPO, capture_output=True, text=True

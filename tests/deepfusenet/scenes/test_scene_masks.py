@@ -234,7 +234,7 @@ def test_centre_pooling_known_answer():
         np.zeros((8, 16), np.float32),
         window=8,
         stride=4,
-        centre=4,
+        label_region=4,
     )
     whole = np.repeat([1.0, 0.75, 0.25, 0.0], 4)
     np.testing.assert_allclose(
@@ -242,9 +242,13 @@ def test_centre_pooling_known_answer():
     )
     centres = np.array([1.0] * 6 + [0.5] * 4 + [0.0] * 6, np.float32)
     np.testing.assert_allclose(probability[2:6], np.repeat(centres[None], 4, axis=0), atol=1e-6)
-    with pytest.raises(ValueError, match=r"centre \(9\) must lie in 1..window \(8\)"):
+    with pytest.raises(ValueError, match=r"label_region \(9\) must lie in 1..window \(8\)"):
         vegetation_probability_map(
-            red_fraction_classifier(8), visual, np.zeros((8, 16), np.float32), window=8, centre=9
+            red_fraction_classifier(8),
+            visual,
+            np.zeros((8, 16), np.float32),
+            window=8,
+            label_region=9,
         )
 
 
@@ -268,8 +272,28 @@ def test_windowing_options_parse_with_their_defaults():
     parser = argparse.ArgumentParser()
     add_windowing_options(parser.add_argument_group("net"))
     defaults = vars(parser.parse_args([]))
-    assert defaults == {"window": None, "stride": None, "batch_size": 32, "centre": None}
+    assert defaults == {"window": None, "stride": None, "batch_size": 32, "label_region": None}
     given = parser.parse_args(
-        ["--window", "24", "--stride", "12", "--batch-size", "4", "--centre", "8"]
+        ["--window", "24", "--stride", "12", "--batch-size", "4", "--label-region", "8"]
     )
-    assert (given.window, given.stride, given.batch_size, given.centre) == (24, 12, 4, 8)
+    assert (given.window, given.stride, given.batch_size, given.label_region) == (24, 12, 4, 8)
+
+
+def test_keras_run_json_label_region_is_the_default_pooling_region(tmp_path):
+    run = save_tiny_run(tmp_path / "run")
+    assert load_classifier(run).label_region is None
+    settings = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**settings, "label_region": 4}))
+    classifier = load_classifier(run)
+    assert classifier.label_region == 4
+    visual = np.zeros((8, 24, 3), np.uint8)
+    visual[:, :10, 0] = 200
+    thermal = np.zeros((8, 24), np.float32)
+    by_model = vegetation_probability_map(classifier, visual, thermal, stride=4)
+    explicit = vegetation_probability_map(classifier, visual, thermal, stride=4, label_region=4)
+    whole = vegetation_probability_map(classifier, visual, thermal, stride=4, label_region=8)
+    np.testing.assert_array_equal(by_model, explicit)
+    assert not np.array_equal(by_model, whole)
+    (run / "run.json").write_text(json.dumps({**settings, "label_region": "centre"}))
+    with pytest.raises(ValueError, match="optional integer label_region"):
+        load_classifier(run)
