@@ -1,7 +1,8 @@
 """Sliding windows over a frame, and pooling per-window probabilities back to pixels.
 
-NumPy only: shared by the robot runtime and the Keras scene-mask code, so both cut a frame the
-same way.
+NumPy only: the windowed-inference loop (:mod:`deepfusenet.runtime.windowed_inference`, run by
+the robot runtime and the scene masks) and the labelling of training windows
+(``scene_patches``) cut a frame the same way.
 """
 
 from __future__ import annotations
