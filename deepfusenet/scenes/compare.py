@@ -35,22 +35,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deepfusenet.runtime.windowed_inference import progress, resolve_label_region, resolve_windows
 from deepfusenet.scenes.scene_masks import (
     WindowClassifier,
     add_windowing_options,
     load_classifier,
-    progress,
     vegetation_probability_map,
 )
-from deepfusenet.scenes.scene_patches import Scene, discover_scenes, read_mask, write_png_atomic
 from deepfusenet.training.run_folder import json_safe
 from preprocessing import indices, metrics, trf
 from preprocessing.atomic_io import write_json_atomic, write_text_atomic
-from preprocessing.image_io import read_thermal, read_visual
+from preprocessing.scene_io import discover_scenes, load_scene, overlay, write_png
 
 METRICS = metrics.METRIC_NAMES
 OVERLAY_HEIGHT = 240
-COLOURS = {"tp": (0, 200, 0), "fp": (230, 0, 0), "fn": (0, 90, 255)}  # RGB
 
 
 def _spread(per_scene: list[dict]) -> dict[str, dict[str, float]]:
@@ -77,34 +75,10 @@ def _spread(per_scene: list[dict]) -> dict[str, dict[str, float]]:
     return spread
 
 
-def _load_scene(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    visual = read_visual(scene.visual)
-    thermal = read_thermal(scene.ir)
-    truth = read_mask(scene.mask) != 0
-    if visual.shape[:2] != thermal.shape or truth.shape != thermal.shape:
-        raise ValueError(
-            f"scene {scene.name}: visual {visual.shape[:2]}, IR {thermal.shape} and mask "
-            f"{truth.shape} differ in size; register and resize them to the visual frame"
-        )
-    return visual, thermal, truth
-
-
 def _timed(function, *args, **kwargs):
     started = time.perf_counter()
     result = function(*args, **kwargs)
     return result, time.perf_counter() - started
-
-
-def _overlay(visual: np.ndarray, pred: np.ndarray | None, truth: np.ndarray) -> np.ndarray:
-    """RGB panel: the visual frame dimmed, TP green, FP red, FN blue (truth alone when pred is None)."""
-    panel = (visual.astype(np.float32) * 0.45).astype(np.uint8)
-    if pred is None:
-        panel[truth] = (255, 255, 255)
-        return panel
-    panel[pred & truth] = COLOURS["tp"]
-    panel[pred & ~truth] = COLOURS["fp"]
-    panel[~pred & truth] = COLOURS["fn"]
-    return panel
 
 
 def _labelled(panel: np.ndarray, text: str) -> np.ndarray:
@@ -146,7 +120,7 @@ def compare_scenes(
     stride: int | None = None,
     threshold: float = 0.5,
     batch_size: int = 32,
-    centre: int | None = None,
+    label_region: int | None = None,
     index_threshold: float | None = None,
     index_name: str = "MNDVI",
     time_of_day: str = "day",
@@ -161,7 +135,8 @@ def compare_scenes(
     classifier : from :func:`deepfusenet.scenes.scene_masks.load_classifier`
     scenes_root : scene-layout folder with masks
     out : output folder
-    window, stride, batch_size, centre : DeepFuseNet windowing (see ``vegetation_probability_map``)
+    window, stride, batch_size, label_region : DeepFuseNet windowing (see
+        ``vegetation_probability_map``; the label region defaults to the model's own)
     threshold : DeepFuseNet operating point, ``probability > threshold``
     index_threshold : also report ``index > index_threshold`` (None: no such row)
     index_name : what to call the index (``NDVI`` when the IR band is near-infrared)
@@ -183,6 +158,7 @@ def compare_scenes(
         raise ValueError(
             f"--fusion {fusion!r} must be intersection|union and --time-of-day {time_of_day!r} day|night|auto"
         )
+    used_window, used_stride = resolve_windows(classifier.image_size, window, stride)
     scenes = discover_scenes(scenes_root, require_masks=True)
     out = Path(out)
     methods = (
@@ -201,7 +177,8 @@ def compare_scenes(
     seconds = {m: [] for m in methods}
     truths, index_scores, probabilities, trf_other = [], [], [], []
     for number, scene in enumerate(progress(scenes, len(scenes), "compare", enabled=show_progress)):
-        visual, thermal, truth = _load_scene(scene)
+        loaded = load_scene(scene)
+        visual, thermal, truth = loaded.visual, loaded.ir, loaded.mask
         red = visual[:, :, 0]
         truths.append(truth)
         mask, spent = _timed(trf.mndvi_mask, visual, thermal)
@@ -229,7 +206,7 @@ def compare_scenes(
             window=window,
             stride=stride,
             batch_size=batch_size,
-            centre=centre,
+            label_region=label_region,
         )
         probabilities.append(probability)
         preds["deepfusenet"].append(probability > threshold)
@@ -241,12 +218,10 @@ def compare_scenes(
                     np.repeat(np.clip(thermal, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2),
                     "IR",
                 ),
-                _labelled(_overlay(visual, None, truth), "truth"),
+                _labelled(overlay(visual, None, truth), "truth"),
             ]
-            panels += [_labelled(_overlay(visual, preds[m][-1], truth), labels[m]) for m in methods]
-            write_png_atomic(
-                out / "overlays" / f"{scene.name}.png", np.concatenate(panels, axis=1)[:, :, ::-1]
-            )
+            panels += [_labelled(overlay(visual, preds[m][-1], truth), labels[m]) for m in methods]
+            write_png(out / "overlays" / f"{scene.name}.png", np.concatenate(panels, axis=1))
 
     table = {}
     for method in methods:
@@ -281,10 +256,12 @@ def compare_scenes(
         "scene_names": [scene.name for scene in scenes],
         "model": classifier.source,
         "settings": {
-            "window": window or classifier.image_size,
-            "stride": stride or max(1, (window or classifier.image_size) // 2),
+            "window": used_window,
+            "stride": used_stride,
             "threshold": threshold,
-            "centre": centre,
+            "label_region": resolve_label_region(
+                used_window, label_region, classifier.label_region
+            ),
             "index_threshold": index_threshold,
             "fusion": fusion,
             "time_of_day": time_of_day,
@@ -430,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     args, unknown = build_parser().parse_known_args(argv)
     if unknown:
         print(
-            f"error: the comparison does not take {' '.join(unknown)}; its options: --run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, --centre, --index-threshold, --index-name, --time-of-day, --fusion, --overlays",
+            f"error: the comparison does not take {' '.join(unknown)}; its options: --run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, --label-region, --index-threshold, --index-name, --time-of-day, --fusion, --overlays",
             file=sys.stderr,
         )
         return 2
@@ -445,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             stride=args.stride,
             threshold=args.threshold,
             batch_size=args.batch_size,
-            centre=args.centre,
+            label_region=args.label_region,
             index_threshold=args.index_threshold,
             index_name=args.index_name,
             time_of_day=args.time_of_day,

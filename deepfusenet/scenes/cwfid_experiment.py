@@ -42,13 +42,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deepfusenet.scenes.scene_patches import (
-    build_patches,
-    discover_scenes,
-    parse_split_spec,
-    write_scene,
-)
+from deepfusenet.scenes.scene_patches import build_patches, parse_split_spec
 from preprocessing.atomic_io import write_json_atomic
+from preprocessing.scene_io import discover_scenes, read_mask, write_scene
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("DEEPFUSENET_SHARED", REPO.parent / "shared"))
@@ -123,11 +119,11 @@ def choose_threshold(
     window: int,
     stride: int,
     batch_size: int,
-    centre: int | None = None,
+    label_region: int | None = None,
 ) -> dict:
     """The DeepFuseNet probability threshold of highest pooled IoU on ``scenes`` (validation)."""
-    from deepfusenet.scenes.scene_masks import progress, scene_probability_map
-    from deepfusenet.scenes.scene_patches import read_mask
+    from deepfusenet.runtime.windowed_inference import progress
+    from deepfusenet.scenes.scene_masks import scene_probability_map
     from preprocessing import metrics
 
     found = discover_scenes(scenes)
@@ -140,10 +136,10 @@ def choose_threshold(
                 window=window,
                 stride=stride,
                 batch_size=batch_size,
-                centre=centre,
+                label_region=label_region,
             )
         )
-        truths.append(read_mask(scene.mask) != 0)
+        truths.append(read_mask(scene.mask))
     grid = np.round(np.arange(0.05, 0.951, 0.05), 2)
     ious = [metrics.pooled_metrics([p > t for p in probabilities], truths)["iou"] for t in grid]
     best = int(np.nanargmax(ious))
@@ -268,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         window=args.window,
         stride=args.stride,
         batch_size=args.batch_size,
-        centre=args.label_region,
+        label_region=args.label_region,
     )
     record["seconds"]["choose_threshold"] = time.perf_counter() - started
     print(
@@ -284,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         stride=args.stride,
         threshold=record["operating_point"]["threshold"],
         batch_size=args.batch_size,
-        centre=args.label_region,
+        label_region=args.label_region,
         index_threshold=0.3,
         index_name="NDVI",
         show_progress=True,
