@@ -7,7 +7,10 @@ frame), and by night it is warmer than ground that radiates to a clear sky (brig
 
 Thresholds are scalars in the units of the input (the 0-255 scale of
 ``preprocessing.image_io.read_thermal`` for frames read by the kit); a pixel belongs to the upper
-class when ``value > threshold``.
+class when ``value > threshold``. Each threshold function (:func:`threshold_otsu`,
+:func:`threshold_multiotsu`, :func:`threshold_triangle`, :func:`night_band`) takes a frame
+(``image``) or a histogram already computed (``hist=`` with its ``edges=``), as scikit-image's
+``threshold_otsu(image=None, nbins=256, *, hist=None)``, and returns scalars: the caller compares.
 
 NumPy/OpenCV only; everything is vectorised (histograms, cumulative sums, connected components).
 """
@@ -170,23 +173,57 @@ def within_class_variance(counts: np.ndarray, centres: np.ndarray) -> np.ndarray
     return np.maximum(within, 0.0)
 
 
-def otsu_threshold(image: np.ndarray, edges: np.ndarray | None = None) -> float:
+def _counts_and_edges(
+    image: np.ndarray | None, edges: np.ndarray | None, hist: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The histogram a threshold function works on: of ``image``, or ``hist`` with its ``edges``."""
+    if (image is None) == (hist is None):
+        raise TypeError("pass either image= or hist= (with edges=), not both and not neither")
+    if hist is None:
+        return histogram(image, edges)
+    if edges is None:
+        raise ValueError("hist= needs its bin edges: pass edges=, a (B + 1,) ascending array")
+    counts = np.asarray(hist)
+    edges = np.asarray(edges, dtype=np.float64)
+    if counts.ndim != 1 or edges.shape != (counts.size + 1,):
+        raise ValueError(
+            f"hist must be (B,) counts and edges (B + 1,), got hist {counts.shape} and edges "
+            f"{edges.shape}"
+        )
+    return counts, edges
+
+
+def threshold_otsu(
+    image: np.ndarray | None = None,
+    *,
+    edges: np.ndarray | None = None,
+    hist: np.ndarray | None = None,
+) -> float:
     """Otsu's threshold: the exact minimum of the within-class variance over the histogram.
 
     Parameters
     ----------
-    image : (H, W) ndarray (uint8: one bin per grey level; else 256 bins over its range)
-    edges : optional bin edges (see :func:`histogram_edges`)
+    image : (H, W) ndarray, optional
+        The frame (uint8: one bin per grey level; else 256 bins over its range). Give either
+        ``image`` or ``hist``.
+    edges : (B + 1,) ndarray, optional
+        Bin edges, ascending; default :func:`histogram_edges` of ``image``. Required with ``hist``.
+    hist : (B,) ndarray, optional
+        A histogram already computed (counts per bin of ``edges``), e.g. by :func:`histogram`.
 
     Returns
     -------
-    float: the edge between the two classes; upper class = ``image > threshold``. For uint8 this is
-    ``t + 0.5`` where ``t`` is OpenCV's ``THRESH_OTSU`` value.
+    float
+        The edge between the two classes, in the units of the edges; upper class =
+        ``image > threshold``. For uint8 this is ``t + 0.5`` where ``t`` is OpenCV's
+        ``THRESH_OTSU`` value.
 
     Raises
     ------
+    TypeError
+        Both or neither of ``image`` and ``hist``.
     ValueError
-        A constant frame (no split exists).
+        A constant frame (no split exists), ``hist`` without ``edges`` or of another length.
 
     References
     ----------
@@ -194,17 +231,12 @@ def otsu_threshold(image: np.ndarray, edges: np.ndarray | None = None) -> float:
 
     Examples
     --------
-    >>> otsu_threshold(np.array([[10, 10, 200, 200]], np.uint8))
+    >>> threshold_otsu(np.array([[10, 10, 200, 200]], np.uint8))
     10.5
+    >>> threshold_otsu(hist=np.array([2, 0, 2]), edges=np.array([0.0, 1.0, 2.0, 3.0]))
+    1.0
     """
-    counts, edges = histogram(image, edges)
-    return otsu_threshold_from_histogram(counts, edges)
-
-
-def otsu_threshold_from_histogram(counts: np.ndarray, edges: np.ndarray) -> float:
-    """Otsu's threshold of a histogram given by its counts (B,) and edges (B + 1,)."""
-    counts = np.asarray(counts)
-    edges = np.asarray(edges, dtype=np.float64)
+    counts, edges = _counts_and_edges(image, edges, hist)
     centres = 0.5 * (edges[:-1] + edges[1:])
     within = within_class_variance(counts, centres)
     if not np.isfinite(within).any():
@@ -213,88 +245,162 @@ def otsu_threshold_from_histogram(counts: np.ndarray, edges: np.ndarray) -> floa
     return float(edges[k + 1])
 
 
-def otsu_thresholds_3(image: np.ndarray, edges: np.ndarray | None = None) -> tuple[float, float]:
-    """Two thresholds splitting a frame into three classes (multi-level Otsu, exact).
+def threshold_multiotsu(
+    image: np.ndarray | None = None,
+    *,
+    classes: int = 3,
+    edges: np.ndarray | None = None,
+    hist: np.ndarray | None = None,
+) -> tuple[float, ...]:
+    """Exact multi-level Otsu thresholds, by dynamic programming.
 
     Maximises the between-class variance ``sum_c w_c mu_c^2`` (equivalently minimises the
-    within-class variance of eq. 21-22 extended to three classes) over every pair of splits of
-    the histogram, evaluated at once from cumulative sums (B^2 / 2 pairs for B bins).
+    within-class variance of eq. 21-22 extended to ``classes`` classes) over every split of the
+    bins into ``classes`` contiguous classes, each holding at least one occupied bin. The
+    criterion is a sum over classes, so the best split of bins ``[0, j)`` into ``k`` classes
+    extends a best split of ``[0, i)`` into ``k - 1``: O(classes B^2) for B bins instead of
+    O(B^(classes - 1)). (For three classes this is also faster than scoring every pair of splits
+    at once, which the kit did before; the answers are the same.)
 
     Parameters
     ----------
-    image : (H, W) ndarray
-    edges : optional bin edges (see :func:`histogram_edges`)
+    image : (H, W) ndarray, optional
+        The frame. Give either ``image`` or ``hist``.
+    classes : int, default 3
+        Number of classes, >= 2.
+    edges : (B + 1,) ndarray, optional
+        Bin edges, ascending; default :func:`histogram_edges` of ``image``. Required with ``hist``.
+    hist : (B,) ndarray, optional
+        A histogram already computed (counts per bin of ``edges``).
 
     Returns
     -------
-    (t1, t2) floats, t1 < t2: classes ``x <= t1``, ``t1 < x <= t2``, ``x > t2``.
+    tuple of ``classes - 1`` ascending floats
+        Bin edges ``t_1 < ... < t_(classes-1)``: class ``c`` is ``t_c < x <= t_(c+1)``.
 
     Raises
     ------
+    TypeError
+        Both or neither of ``image`` and ``hist``.
     ValueError
-        Fewer than three occupied grey levels.
+        ``classes < 2``, fewer occupied grey levels than classes, ``hist`` without ``edges``.
 
     References
     ----------
     Liao, Chen & Chung (2001), "A fast algorithm for multilevel thresholding", J. Inf. Sci. Eng.
+
+    Examples
+    --------
+    >>> threshold_multiotsu(np.array([[10, 10, 100, 100, 200, 200]], np.uint8))
+    (10.5, 100.5)
     """
-    counts, edges = histogram(image, edges)
-    return otsu_thresholds_3_from_histogram(counts, edges)
-
-
-def otsu_thresholds_3_from_histogram(counts: np.ndarray, edges: np.ndarray) -> tuple[float, float]:
-    """Three-level Otsu thresholds ``(t1, t2)`` of a histogram: counts (B,), edges (B + 1,)."""
-    counts = np.asarray(counts)
-    edges = np.asarray(edges, dtype=np.float64)
-    if np.count_nonzero(counts) < 3:
-        raise ValueError("the frame has fewer than 3 grey levels; 3 classes cannot be separated")
+    counts, edges = _counts_and_edges(image, edges, hist)
+    if classes < 2:
+        raise ValueError(f"classes must be >= 2, got {classes}")
+    occupied_levels = np.count_nonzero(counts)
+    if occupied_levels < classes:
+        raise ValueError(
+            f"the histogram has only {occupied_levels} occupied grey levels (fewer than {classes} "
+            f"grey levels), so {classes} classes cannot be separated"
+        )
     p = counts / counts.sum()
     v = 0.5 * (edges[:-1] + edges[1:])
     v = v - np.dot(p, v)
-    w = np.concatenate([[0.0], np.cumsum(p)])  # w[k] = mass of bins < k
-    m = np.concatenate([[0.0], np.cumsum(p * v)])
-    n_bins = p.size
-    # class 0 = bins [0, a), class 1 = [a, b), class 2 = [b, B) with 1 <= a < b <= B - 1.
-    a = np.arange(1, n_bins)[:, None]
-    b = np.arange(1, n_bins)[None, :]
-    w0, m0 = w[a], m[a]
-    w1, m1 = w[b] - w[a], m[b] - m[a]
-    w2, m2 = 1.0 - w[b], m[-1] - m[b]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        between = m0**2 / w0 + m1**2 / w1 + m2**2 / w2
+    mass = np.concatenate([[0.0], np.cumsum(p)])  # mass[k] = mass of bins < k
+    moment = np.concatenate([[0.0], np.cumsum(p * v)])
     occupied = np.concatenate([[0], np.cumsum(counts > 0)])
-    valid = (b > a) & (occupied[a] > 0) & (occupied[b] > occupied[a])
-    valid &= occupied[b] < occupied[-1]
-    between = np.where(valid, between, -np.inf)
-    first, second = np.unravel_index(int(np.argmax(between)), between.shape)
-    return float(edges[first + 1]), float(edges[second + 1])
+    # cost[i, j] = w mu^2 of the class of bins [i, j); -inf when it holds no occupied bin.
+    squared = moment[None, :] - moment[:, None]
+    squared *= squared
+    cost = np.full(squared.shape, -np.inf)
+    holds_a_level = occupied[None, :] > occupied[:, None]
+    np.divide(squared, mass[None, :] - mass[:, None], out=cost, where=holds_a_level)
+    best = cost[0]  # best[j]: best one-class split of bins [0, j)
+    choices = []
+    for _ in range(classes - 2):
+        total = best[:, None] + cost  # [i, j]: best split of [0, i), then the class [i, j)
+        choice = np.argmax(total, axis=0)
+        best = total[choice, np.arange(total.shape[1])]
+        choices.append(choice)
+    # The last class ends at the last bin: only that column of the last step is needed.
+    end = int(np.argmax(best + cost[:, -1]))
+    boundaries = [end]
+    for choice in reversed(choices):
+        end = int(choice[end])
+        boundaries.append(end)
+    return tuple(float(edges[k]) for k in reversed(boundaries))
 
 
-def triangle_threshold(image: np.ndarray) -> float:
-    """The triangle threshold (Zack et al. 1977) via OpenCV's ``THRESH_TRIANGLE``.
+def threshold_triangle(
+    image: np.ndarray | None = None,
+    *,
+    edges: np.ndarray | None = None,
+    hist: np.ndarray | None = None,
+) -> float:
+    """The triangle threshold (Zack et al. 1977), as OpenCV's ``THRESH_TRIANGLE``.
 
     Suited to a histogram with one dominant peak and a long tail (a small warm or cool object on
-    a uniform background). Non-uint8 frames are quantised to 256 levels over their range first.
+    a uniform background): the threshold is the bin farthest from the line joining the peak to
+    the far end of the longer tail. The histogram is flipped when the tail lies below the peak.
+    Same steps as OpenCV's ``getThreshVal_Triangle_8u``, on any histogram.
 
     Parameters
     ----------
-    image : (H, W) ndarray
+    image : (H, W) ndarray, optional
+        The frame (uint8: one bin per grey level, the answer is OpenCV's; else 256 bins over its
+        range). Give either ``image`` or ``hist``.
+    edges : (B + 1,) ndarray, optional
+        Bin edges, ascending; default :func:`histogram_edges` of ``image``. Required with ``hist``.
+    hist : (B,) ndarray, optional
+        A histogram already computed (counts per bin of ``edges``).
 
     Returns
     -------
-    float in the frame's units; upper class = ``image > threshold``.
+    float
+        A bin edge, in the units of the edges; upper class = ``image > threshold``. For uint8
+        this is ``t + 0.5`` where ``t`` is OpenCV's ``THRESH_TRIANGLE`` value.
+
+    Raises
+    ------
+    TypeError
+        Both or neither of ``image`` and ``hist``.
+    ValueError
+        An empty histogram, ``hist`` without ``edges``.
+
+    References
+    ----------
+    Zack, Rogers & Latt (1977), doi:10.1177/25.7.70454; dissertation p. 3246 (Fig. 18-20).
+
+    Examples
+    --------
+    >>> threshold_triangle(hist=np.array([0, 9, 3, 2, 1, 0]), edges=np.arange(7.0))
+    4.0
     """
-    image = _as_image(image)
-    if image.dtype == np.uint8:
-        level, _ = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_TRIANGLE)
-        return float(level) + 0.5
-    low, high = float(image.min()), float(image.max())
-    if high <= low:
-        raise ValueError("the frame has a single value; no threshold separates two classes")
-    scale = 255.0 / (high - low)
-    quantised = np.clip(np.round((image - low) * scale), 0, 255).astype(np.uint8)
-    level, _ = cv2.threshold(quantised, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_TRIANGLE)
-    return low + (float(level) + 0.5) / scale
+    counts, edges = _counts_and_edges(image, edges, hist)
+    h = np.asarray(counts, dtype=np.int64)
+    n_bins = h.size
+    occupied = np.flatnonzero(h)
+    if occupied.size == 0:
+        raise ValueError("the histogram is empty; no threshold exists")
+    left = max(int(occupied[0]) - 1, 0)
+    right = int(occupied[-1])
+    if right < n_bins - 1:
+        right += 1
+    peak = int(np.argmax(h))  # first maximum
+    flipped = peak - left < right - peak
+    if flipped:
+        h = h[::-1]
+        left, peak = n_bins - 1 - right, n_bins - 1 - peak
+    # Distance to the line from (left, 0) to (peak, h[peak]), up to a positive constant.
+    bins = np.arange(left + 1, peak + 1)
+    distance = h[peak] * bins + (left - peak) * h[bins]
+    level = left
+    if distance.size and distance.max() > 0:
+        level = int(bins[np.argmax(distance)])
+    level -= 1
+    if flipped:
+        level = n_bins - 1 - level
+    return float(edges[min(max(level + 1, 0), n_bins)])
 
 
 def check_time_of_day(time_of_day: str) -> str:
@@ -342,78 +448,27 @@ def infer_time_of_day(
     return "day" if np.median(thermal[inside]) < np.median(thermal[outside]) else "night"
 
 
-def multi_otsu_thresholds_from_histogram(
-    counts: np.ndarray, edges: np.ndarray, n_classes: int
-) -> tuple[float, ...]:
-    """Exact multi-level Otsu thresholds of a histogram, by dynamic programming.
-
-    Maximises the between-class variance ``sum_c w_c mu_c^2`` over every split of the bins into
-    ``n_classes`` contiguous classes, each holding at least one occupied bin. The criterion is a
-    sum over classes, so the best split of bins ``[0, j)`` into ``k`` classes extends a best split
-    of ``[0, i)`` into ``k - 1``: O(n_classes B^2) for B bins instead of O(B^(n_classes - 1)).
-
-    Parameters
-    ----------
-    counts : (B,) ndarray, histogram
-    edges : (B + 1,) ndarray, its bin edges
-    n_classes : int >= 2
-
-    Returns
-    -------
-    ``n_classes - 1`` ascending floats (bin edges): class ``c`` is ``t_c < x <= t_(c+1)``.
-
-    Raises
-    ------
-    ValueError
-        ``n_classes < 2`` or fewer occupied bins than classes.
-    """
-    counts = np.asarray(counts)
-    edges = np.asarray(edges, dtype=np.float64)
-    if n_classes < 2:
-        raise ValueError(f"n_classes must be >= 2, got {n_classes}")
-    if np.count_nonzero(counts) < n_classes:
-        raise ValueError(
-            f"the histogram has {np.count_nonzero(counts)} occupied grey levels; "
-            f"{n_classes} classes cannot be separated"
-        )
-    p = counts / counts.sum()
-    v = 0.5 * (edges[:-1] + edges[1:])
-    v = v - np.dot(p, v)
-    mass = np.concatenate([[0.0], np.cumsum(p)])  # mass[k] = mass of bins < k
-    moment = np.concatenate([[0.0], np.cumsum(p * v)])
-    occupied = np.concatenate([[0], np.cumsum(counts > 0)])
-    # cost[i, j] = w mu^2 of the class of bins [i, j); -inf when it holds no occupied bin.
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cost = (moment[None, :] - moment[:, None]) ** 2 / (mass[None, :] - mass[:, None])
-    cost = np.where(occupied[None, :] > occupied[:, None], np.nan_to_num(cost), -np.inf)
-    best = cost[0].copy()  # best[j]: best one-class split of bins [0, j)
-    choices = []
-    for _ in range(n_classes - 1):
-        total = best[:, None] + cost  # [i, j]: best split of [0, i), then the class [i, j)
-        choice = np.argmax(total, axis=0)
-        best = total[choice, np.arange(total.shape[1])]
-        choices.append(choice)
-    boundaries, end = [], counts.size
-    for choice in reversed(choices):
-        end = int(choice[end])
-        boundaries.append(end)
-    return tuple(float(edges[k]) for k in reversed(boundaries))
-
-
 NIGHT_CLASSES_WITH_SKY = 5
 """Thermal classes of a night frame that sees the sky (see :func:`night_band`)."""
 NIGHT_CLASSES_GROUND = 3
 """Thermal classes of a night frame of the ground alone (see :func:`night_band`)."""
 
 
-def night_band(thermal: np.ndarray, sees_sky: bool = True) -> tuple[float, float]:
+def night_band(
+    image: np.ndarray | None = None,
+    *,
+    sees_sky: bool = True,
+    edges: np.ndarray | None = None,
+    hist: np.ndarray | None = None,
+    high: float | None = None,
+) -> tuple[float, float]:
     """The night vegetation band ``(T1, T2)``: warmer than the ground, cooler than warm bodies.
 
     By night the ground and the built surfaces radiate to the clear sky and cool down, vegetation
     (water-rich, with a large heat capacity per area of leaf) stays slightly warmer, and people
     and animals (about 25-37 C at the surface) are far warmer than both. So vegetation is the
     class *just below the warmest* of an exact multi-level Otsu split
-    (:func:`multi_otsu_thresholds_from_histogram`), never the warmest class: the two-class rule
+    (:func:`threshold_multiotsu`), never the warmest class: the two-class rule
     (vegetation = the warm class) returns the people, not the vegetation, in any frame that sees
     a person.
 
@@ -437,8 +492,17 @@ def night_band(thermal: np.ndarray, sees_sky: bool = True) -> tuple[float, float
 
     Parameters
     ----------
-    thermal : (H, W) ndarray
-    sees_sky : bool, the frame sees the sky (five classes) or the ground alone (three)
+    image : (H, W) ndarray, optional
+        The night frame. Give either ``image`` or ``hist``.
+    sees_sky : bool, default True
+        The frame sees the sky (five classes) or the ground alone (three).
+    edges : (B + 1,) ndarray, optional
+        Bin edges, ascending; default :func:`histogram_edges` of ``image``. Required with ``hist``.
+    hist : (B,) ndarray, optional
+        The frame's histogram already computed (counts per bin of ``edges``).
+    high : float, optional
+        The frame's maximum, the band's upper end when there are fewer occupied bins than
+        classes; default ``image.max()``. Required with ``hist``.
 
     Returns
     -------
@@ -446,23 +510,26 @@ def night_band(thermal: np.ndarray, sees_sky: bool = True) -> tuple[float, float
 
     Raises
     ------
+    TypeError
+        Both or neither of ``image`` and ``hist``.
     ValueError
-        A frame with a single grey level.
+        A frame with a single grey level; ``hist`` without ``edges`` or ``high``.
+
+    Examples
+    --------
+    >>> night_band(np.array([[100, 100, 150, 150]], np.uint8))
+    (100.5, 150.0)
     """
-    thermal = _as_image(thermal)
-    counts, edges = histogram(thermal)
-    return night_band_from_histogram(counts, edges, float(thermal.max()), sees_sky)
-
-
-def night_band_from_histogram(
-    counts: np.ndarray, edges: np.ndarray, high: float, sees_sky: bool = True
-) -> tuple[float, float]:
-    """:func:`night_band` of a frame's histogram: counts (B,), edges (B + 1,), and ``high``, the
-    frame's maximum (the band's upper end when there are fewer occupied bins than classes)."""
+    if image is not None:
+        image = _as_image(image)
+        high = float(image.max())
+    elif high is None:
+        raise ValueError("night_band(hist=...) needs high=, the frame's maximum")
+    counts, edges = _counts_and_edges(image, edges, hist)
     n_classes = NIGHT_CLASSES_WITH_SKY if sees_sky else NIGHT_CLASSES_GROUND
     if np.count_nonzero(counts) < n_classes:
-        return otsu_threshold_from_histogram(counts, edges), float(high)
-    thresholds = multi_otsu_thresholds_from_histogram(counts, edges, n_classes)
+        return threshold_otsu(hist=counts, edges=edges), float(high)
+    thresholds = threshold_multiotsu(hist=counts, edges=edges, classes=n_classes)
     return thresholds[-2], thresholds[-1]
 
 
@@ -518,8 +585,8 @@ def vegetation_band(
             return float(threshold), high
         return night_band(thermal, sees_sky=n_classes == 3)
     if n_classes == 3:
-        return otsu_thresholds_3(thermal)
-    split = otsu_threshold(thermal) if threshold is None else float(threshold)
+        return threshold_multiotsu(thermal, classes=3)
+    split = threshold_otsu(thermal) if threshold is None else float(threshold)
     return low, split
 
 

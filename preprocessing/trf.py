@@ -51,12 +51,10 @@ from preprocessing.thermal import (
     histogram,
     in_band,
     infer_time_of_day,
-    multi_otsu_thresholds_from_histogram,
-    night_band_from_histogram,
-    otsu_threshold,
-    otsu_threshold_from_histogram,
-    otsu_thresholds_3_from_histogram,
+    night_band,
     region_grow,
+    threshold_multiotsu,
+    threshold_otsu,
     uniform_histogram,
     vegetation_band,
 )
@@ -114,7 +112,7 @@ def index_threshold(index: np.ndarray) -> float:
     float in [-1, 1]; vegetation = ``index > threshold``.
     """
     counts = uniform_histogram(index, INDEX_EDGES)
-    return otsu_threshold_from_histogram(counts, INDEX_EDGES)
+    return threshold_otsu(hist=counts, edges=INDEX_EDGES)
 
 
 def open_mask(mask: np.ndarray) -> np.ndarray:
@@ -147,7 +145,7 @@ def excess_green_mask(visual_rgb: np.ndarray) -> np.ndarray:
     excess = _excess_green(visual_rgb).astype(np.float32)
     if float(excess.max()) <= float(excess.min()):
         return np.zeros(excess.shape, bool)
-    return excess > np.float32(otsu_threshold(excess))
+    return excess > np.float32(threshold_otsu(excess))
 
 
 def _genetic_band(
@@ -324,7 +322,7 @@ def trf_details(
         counts, edges = histogram(thermal)
         # Fewer than 3 grey levels: no sky to leave out, two classes only.
         if np.count_nonzero(counts) >= 3:
-            three_classes = otsu_thresholds_3_from_histogram(counts, edges)
+            three_classes = threshold_multiotsu(hist=counts, edges=edges, classes=3)
     if time_of_day == "auto":
         # The sky is the coldest class of the finest thermal model, the night's five classes
         # (sky < skyline mixed pixels < ground < vegetation < warm bodies, see night_band):
@@ -333,7 +331,7 @@ def trf_details(
         if three_classes is not None:
             enough = np.count_nonzero(counts) >= NIGHT_CLASSES_WITH_SKY
             coldest = (
-                multi_otsu_thresholds_from_histogram(counts, edges, NIGHT_CLASSES_WITH_SKY)[0]
+                threshold_multiotsu(hist=counts, edges=edges, classes=NIGHT_CLASSES_WITH_SKY)[0]
                 if enough
                 else three_classes[0]
             )
@@ -357,7 +355,7 @@ def trf_details(
             band = (
                 three_classes
                 if polarity == "day"
-                else night_band_from_histogram(counts, edges, high)
+                else night_band(hist=counts, edges=edges, high=high)
             )
         else:
             band = vegetation_band(thermal, polarity, n_classes=2)

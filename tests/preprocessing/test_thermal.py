@@ -13,13 +13,12 @@ from preprocessing.thermal import (
     histogram,
     in_band,
     infer_time_of_day,
-    multi_otsu_thresholds_from_histogram,
     night_band,
-    otsu_threshold,
-    otsu_thresholds_3,
     region_grow,
     thermal_region,
-    triangle_threshold,
+    threshold_multiotsu,
+    threshold_otsu,
+    threshold_triangle,
     vegetation_band,
     within_class_variance,
 )
@@ -58,7 +57,7 @@ def test_otsu_equals_opencv_and_brute_force(seed):
     rng = np.random.default_rng(seed)
     image = _bimodal(rng, cool=rng.uniform(30, 100), warm=rng.uniform(140, 220))
     level, _ = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    assert otsu_threshold(image) == level + 0.5
+    assert threshold_otsu(image) == level + 0.5
     values = image.ravel().astype(np.float64)
     best = min(
         range(int(values.min()), int(values.max())),
@@ -67,15 +66,15 @@ def test_otsu_equals_opencv_and_brute_force(seed):
             + values[values > k].var() * (values > k).sum()
         ),
     )
-    assert otsu_threshold(image) == best + 0.5
+    assert threshold_otsu(image) == best + 0.5
 
 
 def test_otsu_on_float_and_constant_frames():
     image = np.array([[0.1, 0.1, 0.9, 0.9]], np.float32)
-    threshold = otsu_threshold(image)
+    threshold = threshold_otsu(image)
     assert 0.1 < threshold < 0.9
     with pytest.raises(ValueError, match="single grey level"):
-        otsu_threshold(np.full((3, 3), 7, np.uint8))
+        threshold_otsu(np.full((3, 3), 7, np.uint8))
 
 
 def test_triangle_threshold_is_opencvs_and_separates_a_tail():
@@ -83,17 +82,49 @@ def test_triangle_threshold_is_opencvs_and_separates_a_tail():
     image = np.clip(rng.normal(50, 5, (60, 60)), 0, 255).astype(np.uint8)
     image[:6, :6] = 200  # a small warm object
     level, _ = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_TRIANGLE)
-    threshold = triangle_threshold(image)
+    threshold = threshold_triangle(image)
     assert threshold == level + 0.5
     assert 50 < threshold < 200
-    as_float = triangle_threshold(image.astype(np.float32))
+    as_float = threshold_triangle(image.astype(np.float32))
     assert 50 < as_float < 200
+
+
+@pytest.mark.parametrize("tail_above_the_peak", [True, False])
+def test_triangle_threshold_equals_opencv_on_both_tails_and_from_a_histogram(tail_above_the_peak):
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        image = np.clip(rng.normal(rng.uniform(60, 200), 6, (30, 30)), 0, 255).astype(np.uint8)
+        image[:4, :4] = rng.integers(0, 40) if not tail_above_the_peak else rng.integers(215, 256)
+        level, _ = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_TRIANGLE)
+        assert threshold_triangle(image) == level + 0.5
+        counts, edges = histogram(image)
+        assert threshold_triangle(hist=counts, edges=edges) == level + 0.5
+
+
+def test_threshold_functions_take_an_image_or_a_histogram_not_both():
+    image = np.array([[10, 10, 100, 100, 200, 200]], np.uint8)
+    counts, edges = histogram(image)
+    for threshold in (threshold_otsu, threshold_multiotsu, threshold_triangle):
+        with pytest.raises(TypeError, match="either image= or hist="):
+            threshold(image, hist=counts, edges=edges)
+        with pytest.raises(TypeError, match="either image= or hist="):
+            threshold()
+        with pytest.raises(ValueError, match="needs its bin edges"):
+            threshold(hist=counts)
+        with pytest.raises(ValueError, match=r"edges \(B \+ 1,\)"):
+            threshold(hist=counts, edges=edges[:-1])
+    assert threshold_otsu(hist=counts, edges=edges) == threshold_otsu(image) == 100.5
+    with pytest.raises(ValueError, match="classes must be >= 2"):
+        threshold_multiotsu(image, classes=1)
+    with pytest.raises(ValueError, match="needs high="):
+        night_band(hist=counts, edges=edges)
+    assert night_band(hist=counts, edges=edges, high=200.0) == night_band(image) == (100.5, 200.0)
 
 
 def test_vegetation_band_polarity():
     rng = np.random.default_rng(1)
     image = _bimodal(rng)
-    split = otsu_threshold(image)
+    split = threshold_otsu(image)
     assert vegetation_band(image, "day") == (float(image.min()), split)
     assert vegetation_band(image, "night", split) == (split, float(image.max()))
     with pytest.raises(ValueError, match="'day' or 'night'"):
@@ -158,9 +189,9 @@ def test_three_level_otsu_equals_brute_force():
             within = low.size * low.var() + mid.size * mid.var() + high.size * high.var()
             if within < best - 1e-9:
                 best, best_pair = within, (a + 0.5, b + 0.5)
-    assert otsu_thresholds_3(image) == best_pair
+    assert threshold_multiotsu(image, classes=3) == best_pair
     with pytest.raises(ValueError, match="fewer than 3 grey levels"):
-        otsu_thresholds_3(np.array([[1, 1, 5, 5]], np.uint8))
+        threshold_multiotsu(classes=3, image=np.array([[1, 1, 5, 5]], np.uint8))
 
 
 def _brute_force_within(x, n_classes):
@@ -178,21 +209,23 @@ def _brute_force_within(x, n_classes):
     return best_cuts
 
 
-def test_multi_level_otsu_equals_two_and_three_level_and_brute_force():
+def test_multi_level_otsu_equals_two_level_image_path_and_brute_force():
     rng = np.random.default_rng(5)
     for _ in range(3):
         values = np.concatenate([rng.normal(m, 9, 300) for m in (30, 90, 150, 220)])
         image = np.clip(values, 0, 255).astype(np.uint8).reshape(30, 40)
         counts, edges = histogram(image)
-        assert multi_otsu_thresholds_from_histogram(counts, edges, 2) == (otsu_threshold(image),)
-        assert multi_otsu_thresholds_from_histogram(counts, edges, 3) == otsu_thresholds_3(image)
+        assert threshold_multiotsu(hist=counts, edges=edges, classes=2) == (threshold_otsu(image),)
+        assert threshold_multiotsu(hist=counts, edges=edges, classes=3) == threshold_multiotsu(
+            image, classes=3
+        )
     small = np.array([2, 3, 3, 5, 8, 8, 9, 12, 13, 13, 14, 15], np.uint8).reshape(3, 4)
     counts, edges = histogram(small)
-    assert multi_otsu_thresholds_from_histogram(counts, edges, 4) == _brute_force_within(
+    assert threshold_multiotsu(hist=counts, edges=edges, classes=4) == _brute_force_within(
         small.ravel().astype(np.float64), 4
     )
     with pytest.raises(ValueError, match="3 classes cannot be separated"):
-        multi_otsu_thresholds_from_histogram(*histogram(np.array([[1, 1, 5]], np.uint8)), 3)
+        threshold_multiotsu(np.array([[1, 1, 5]], np.uint8), classes=3)
 
 
 def test_night_band_lies_between_the_ground_and_the_warm_bodies():
@@ -212,18 +245,18 @@ def test_night_band_lies_between_the_ground_and_the_warm_bodies():
         (frame, True, vegetation, person),
         (frame[23:], False, vegetation[23:], person[23:]),  # the ground alone
     ):
-        band = night_band(image, sees_sky)
+        band = night_band(image, sees_sky=sees_sky)
         inside = in_band(image, band)
         assert inside[veg].mean() > 0.95, band
         assert not inside[warm].any() and inside[~veg & ~warm].mean() < 0.01, band
     # Four classes (no class for the mixed pixels) would merge the ground with the vegetation.
-    four = multi_otsu_thresholds_from_histogram(*histogram(frame), 4)
+    four = threshold_multiotsu(frame, classes=4)
     assert in_band(frame, four[-2:])[~vegetation & ~person].mean() > 0.3, four
     assert vegetation_band(frame, "night", n_classes=3) == night_band(frame)
     assert vegetation_band(frame, "night", n_classes=2) == night_band(frame, sees_sky=False)
     no_sky = frame[23:]
     # The two-class rule of old: the warmest class is the person, not the vegetation.
-    old = in_band(no_sky, (otsu_threshold(no_sky), float(no_sky.max())))
+    old = in_band(no_sky, (threshold_otsu(no_sky), float(no_sky.max())))
     assert old[person[23:]].all() and old[vegetation[23:]].mean() < 0.05
     # Two grey levels: no warm body to leave out; the band is the warm class.
     two = np.array([[100, 100, 150, 150]], np.uint8)
