@@ -30,7 +30,7 @@ from scipy.optimize import OptimizeResult, least_squares
 
 from calibration.mei import (
     MeiCamera,
-    project_vectorised,
+    _project_vectorised,
     rodrigues,
     rotation_and_left_jacobian,
     rotation_to_rvec,
@@ -65,7 +65,7 @@ class _Problem:
         grouped = len(counts) == self.n_views and np.all(np.diff(self.view_of_point) >= 0)
         uniform = grouped and counts.size and np.all(counts == counts[0]) and counts[0] > 0
         self.points_per_view = int(counts[0]) if uniform else 0
-        # point-contiguous copies for project_vectorised
+        # point-contiguous copies for _project_vectorised
         self.object_points_t = np.ascontiguousarray(self.object_points.T)  # (3, M)
         self.image_points_t = np.ascontiguousarray(self.image_points.T)  # (2, M)
 
@@ -135,7 +135,7 @@ def _jacobian_rows(problem: _Problem, x: np.ndarray):
     :data:`NOT_IMAGED_RESIDUAL_PX` where not imaged)
     """
     intr, Xc, RX, J_left = _camera_points(problem, x, True)
-    proj, valid, d_points, d_intr = project_vectorised(Xc, intr, problem.free_index)
+    proj, valid, d_points, d_intr = _project_vectorised(Xc, intr, problem.free_index)
     res = (proj - problem.image_points_t)[None]
     if problem.optimise_poses:
         # d(R X)/d rvec = -[R X]_x J_l, and a row a times -[b]_x is b x a
@@ -156,7 +156,7 @@ def _evaluate(problem: _Problem, x: np.ndarray, want_jacobian: bool):
     """(M, 2) projections, (M,) validity, and the Jacobian as (M, 2, nf), (M, 2, 6) blocks."""
     if not want_jacobian:
         intr, Xc, _, _ = _camera_points(problem, x, False)
-        proj, valid = project_vectorised(Xc, intr)
+        proj, valid = _project_vectorised(Xc, intr)
         return proj.T, valid
     proj, valid, Jr = _jacobian_rows(problem, x)
     nf = problem.n_free_intrinsics
@@ -480,7 +480,7 @@ def fit_poses(
         idx = np.flatnonzero(counts == n)
         obj = np.stack([np.asarray(object_points[i], dtype=np.float64) for i in idx])
         img = np.stack([np.asarray(image_points[i], dtype=np.float64) for i in idx])
-        rays, valid = unproject_points(img, camera.K, camera.xi, camera.D)
+        rays, valid = unproject_points(camera, img)
         rays = np.where(valid[..., None], rays, 0.0)  # an unliftable pixel gives no equation
         rvecs[idx], tvecs[idx] = poses_from_rays(obj, rays)
     if refine:
@@ -502,7 +502,7 @@ def view_residuals(
     obj, img, view = stack_views(object_points, image_points)
     R = rodrigues(np.asarray(rvecs, dtype=np.float64)).transpose(1, 2, 0)[:, :, view]
     Xc = np.einsum("ijm,jm->im", R, obj.T) + np.asarray(tvecs, dtype=np.float64).T[:, view]
-    proj, _ = project_vectorised(Xc, camera.vector)
+    proj, _ = _project_vectorised(Xc, camera.vector)
     counts = [len(o) for o in object_points]
     if counts and counts.count(counts[0]) == len(counts):
         return list((proj.T - img).reshape(len(counts), counts[0], 2))

@@ -65,7 +65,10 @@ class MeiCamera:
     @property
     def vector(self) -> np.ndarray:
         """(11,) intrinsics in :data:`INTRINSIC_NAMES` order (k3 = 0 when D has 4 terms)."""
-        return intrinsics_to_vector(self.K, self.xi, self.D)
+        d5 = np.zeros(5)
+        d5[: self.D.size] = self.D
+        K = self.K
+        return np.array([K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], self.xi, *d5])
 
     @classmethod
     def from_vector(cls, vector: np.ndarray, distortion_terms: int = 5) -> MeiCamera:
@@ -73,15 +76,6 @@ class MeiCamera:
         v = np.asarray(vector, dtype=np.float64)
         K = np.array([[v[0], v[2], v[3]], [0.0, v[1], v[4]], [0.0, 0.0, 1.0]])
         return cls(K=K, xi=v[5], D=v[6 : 6 + distortion_terms].copy())
-
-
-def intrinsics_to_vector(K: np.ndarray, xi: float, D: np.ndarray) -> np.ndarray:
-    """(11,) vector ``fx, fy, skew, cx, cy, xi, k1, k2, p1, p2, k3`` (k3 = 0 for 4-term D)."""
-    K = np.asarray(K, dtype=np.float64)
-    D = np.asarray(D, dtype=np.float64).ravel()
-    d5 = np.zeros(5)
-    d5[: D.size] = D
-    return np.array([K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], float(xi), *d5])
 
 
 def _skew_matrices(v: np.ndarray) -> np.ndarray:
@@ -222,11 +216,9 @@ def _distort(x: np.ndarray, y: np.ndarray, D: np.ndarray, derivatives: str = "al
     return xd, yd, dxy, dD
 
 
-def project_camera_points(
+def project_points(
+    camera: MeiCamera,
     points_in_camera: np.ndarray,
-    K: np.ndarray,
-    xi: float,
-    D: np.ndarray,
     *,
     return_jacobians: bool = False,
 ):
@@ -234,23 +226,36 @@ def project_camera_points(
 
     Parameters
     ----------
-    points_in_camera : (..., 3) ndarray, camera frame, any length unit
-    K : (3, 3) ndarray, pixels
-    xi : mirror parameter
-    D : (4,) or (5,) distortion ``(k1, k2, p1, p2[, k3])``
-    return_jacobians : also return the derivatives below
+    camera : MeiCamera
+        The intrinsics: ``camera.K`` (3, 3) camera matrix in pixels, ``camera.xi`` the mirror
+        parameter, ``camera.D`` (4,) or (5,) distortion ``(k1, k2, p1, p2[, k3])``.
+    points_in_camera : (..., 3) ndarray
+        Points in the camera frame, any length unit. A board point ``X`` seen from the pose
+        ``(rvec, tvec)`` is ``X @ rodrigues(rvec).T + tvec``.
+    return_jacobians : bool, default False
+        Also return the derivatives below.
 
     Returns
     -------
-    image_points : (..., 2) ndarray, pixels; NaN where not imaged
-    valid : (...,) bool, False at the sphere centre or behind the mirror (``Xs_z + xi <= 0``)
-    d_points : (..., 2, 3) ndarray, d(u, v)/d(points_in_camera) (only with return_jacobians)
-    d_intrinsics : (..., 2, 11) ndarray, d(u, v)/d(fx, fy, skew, cx, cy, xi, k1, k2, p1, p2, k3)
-        (only with return_jacobians; the k3 column is filled even when D has 4 terms)
+    image_points : (..., 2) ndarray
+        Pixels; NaN where not imaged.
+    valid : (...,) bool ndarray
+        False at the sphere centre or behind the mirror (``Xs_z + xi <= 0``).
+    d_points : (..., 2, 3) ndarray
+        d(u, v)/d(points_in_camera) (only with ``return_jacobians``).
+    d_intrinsics : (..., 2, 11) ndarray
+        d(u, v)/d(fx, fy, skew, cx, cy, xi, k1, k2, p1, p2, k3) (only with ``return_jacobians``;
+        the k3 column is filled even when D has 4 terms).
+
+    Examples
+    --------
+    >>> camera = MeiCamera(K=[[100, 0, 64], [0, 100, 48], [0, 0, 1]], xi=1.0)
+    >>> pixels, valid = project_points(camera, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+    >>> pixels.tolist(), valid.tolist()
+    ([[64.0, 48.0], [164.0, 48.0]], [True, True])
     """
     Xc = np.asarray(points_in_camera, dtype=np.float64)
-    K = np.asarray(K, dtype=np.float64)
-    D = np.asarray(D, dtype=np.float64).ravel()
+    K, xi, D = camera.K, camera.xi, camera.D
     fx, fy, skew, cx, cy = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
     norm = np.sqrt(np.sum(Xc * Xc, axis=-1))
     denom = Xc[..., 2] + xi * norm
@@ -289,35 +294,7 @@ def project_camera_points(
     return image_points, valid, d_points, d_intr
 
 
-def project_points(
-    object_points: np.ndarray,
-    rvec: np.ndarray,
-    tvec: np.ndarray,
-    K: np.ndarray,
-    xi: float,
-    D: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Project board points seen from one pose (``cv2.omnidir.projectPoints`` equivalent).
-
-    Parameters
-    ----------
-    object_points : (N, 3) ndarray, board frame
-    rvec, tvec : (3,) ndarray, board -> camera rotation (axis-angle, radians) and translation
-
-    Returns
-    -------
-    image_points : (N, 2) ndarray, pixels (NaN where not imaged)
-    valid : (N,) bool
-    """
-    R = rodrigues(np.asarray(rvec, dtype=np.float64).ravel())
-    Xc = (
-        np.asarray(object_points, dtype=np.float64) @ R.T
-        + np.asarray(tvec, dtype=np.float64).ravel()
-    )
-    return project_camera_points(Xc, K, xi, D)
-
-
-def undistort_normalised(
+def _undistort_normalised(
     xd: np.ndarray, yd: np.ndarray, D: np.ndarray, iterations: int = 20
 ) -> tuple[np.ndarray, np.ndarray]:
     """Invert the distortion of normalised coordinates by Newton's method (vectorised).
@@ -346,28 +323,39 @@ def undistort_normalised(
     return np.where(bad, np.nan, x), np.where(bad, np.nan, y)
 
 
-def unproject_points(
-    image_points: np.ndarray, K: np.ndarray, xi: float, D: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def unproject_points(camera: MeiCamera, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lift pixels to unit rays (points on the unit sphere) through the Mei model.
 
     Parameters
     ----------
-    image_points : (..., 2) ndarray, pixels
-    K, xi, D : intrinsics (see :func:`project_camera_points`)
+    camera : MeiCamera
+        The intrinsics: ``camera.K`` (3, 3) camera matrix in pixels, ``camera.xi`` the mirror
+        parameter, ``camera.D`` (4,) or (5,) distortion ``(k1, k2, p1, p2[, k3])``.
+    pixels : (..., 2) ndarray
+        Image points ``(u, v)``, pixels.
 
     Returns
     -------
-    rays : (..., 3) ndarray, unit vectors in the camera frame; NaN where ``valid`` is False
-    valid : (...,) bool, False where the normalised radius is outside the model's image
-        (``1 + (1 - xi^2) r^2 < 0``), the ray would lie behind the mirror, or undistortion failed
+    rays : (..., 3) ndarray
+        Unit vectors in the camera frame; NaN where ``valid`` is False.
+    valid : (...,) bool ndarray
+        False where the normalised radius is outside the model's image
+        (``1 + (1 - xi^2) r^2 < 0``), the ray would lie behind the mirror, or undistortion
+        failed.
+
+    Examples
+    --------
+    >>> camera = MeiCamera(K=[[100, 0, 64], [0, 100, 48], [0, 0, 1]], xi=1.0)
+    >>> rays, valid = unproject_points(camera, np.array([[64.0, 48.0], [164.0, 48.0]]))
+    >>> np.round(rays, 12).tolist(), valid.tolist()
+    ([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], [True, True])
     """
-    p = np.asarray(image_points, dtype=np.float64)
-    K = np.asarray(K, dtype=np.float64)
+    p = np.asarray(pixels, dtype=np.float64)
+    K, xi, D = camera.K, camera.xi, camera.D
     fx, fy, skew, cx, cy = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
     yd = (p[..., 1] - cy) / fy
     xd = (p[..., 0] - cx - skew * yd) / fx
-    x, y = undistort_normalised(xd, yd, D)
+    x, y = _undistort_normalised(xd, yd, D)
     r2 = x * x + y * y
     disc = 1.0 + (1.0 - xi * xi) * r2
     valid = np.isfinite(r2) & (disc >= 0)
@@ -379,12 +367,12 @@ def unproject_points(
     return rays, valid
 
 
-def project_vectorised(
+def _project_vectorised(
     points_in_camera: np.ndarray,
     intrinsics: np.ndarray,
     intrinsic_columns: np.ndarray | None = None,
 ):
-    """:func:`project_camera_points` in a point-contiguous layout, lean on small arrays.
+    """:func:`project_points` in a point-contiguous layout, lean on small arrays.
 
     The same values and derivatives (to rounding), laid out component-major: every array ends
     with the point axis, so each NumPy operation runs one contiguous loop over the points (the

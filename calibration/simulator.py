@@ -28,7 +28,7 @@ from calibration.corner_set import CornerSet
 from calibration.detection import board_points
 from calibration.mei import (
     MeiCamera,
-    project_camera_points,
+    project_points,
     rodrigues,
     rotation_to_rvec,
     unproject_points,
@@ -146,9 +146,7 @@ def simulate_views(
         if tries > 100 * n_boards:
             raise RuntimeError("could not place the boards inside the image; widen the ranges")
         rvec, tvec = _random_pose(rng, board, polar_range_deg, distance_range, max_tilt_deg)
-        proj, valid = project_camera_points(
-            board @ rodrigues(rvec).T + tvec, camera.K, camera.xi, camera.D
-        )
+        proj, valid = project_points(camera, board @ rodrigues(rvec).T + tvec)
         inside = (
             valid
             & (proj[:, 0] >= 2)
@@ -205,7 +203,7 @@ def render_view(
     """
     w, h = image_size
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    rays, valid = unproject_points(np.stack([u, v], -1), camera.K, camera.xi, camera.D)
+    rays, valid = unproject_points(camera, np.stack([u, v], -1))
     R = rodrigues(np.asarray(rvec, dtype=np.float64))
     t = np.asarray(tvec, dtype=np.float64)
     normal = R[:, 2]

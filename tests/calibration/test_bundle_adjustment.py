@@ -97,7 +97,7 @@ def test_covariance_is_none_when_underdetermined():
     rvecs = np.zeros((3, 3))
     tvecs = np.array([[0.0, 0.0, 1.0], [0.3, 0.0, 1.0], [0.0, 0.3, 1.0]])
     img = [
-        project_points(o, r, t, IR_CAMERA.K, IR_CAMERA.xi, IR_CAMERA.D)[0]
+        project_points(IR_CAMERA, o @ rodrigues(r).T + t)[0]
         for o, r, t in zip(obj, rvecs, tvecs, strict=True)
     ]
     problem, x0 = _make_problem(obj, img, IR_CAMERA, rvecs, tvecs, free_intrinsics_mask(4))

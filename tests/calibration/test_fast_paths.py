@@ -1,7 +1,7 @@
 """The fast paths behind dsc/dsc4 give what the general code gives.
 
-``project_vectorised`` (the bundle adjustment's point-contiguous projection) against
-``project_camera_points``; the closed-form four-point poses of ``rough_start`` against its DLT
+``_project_vectorised`` (the bundle adjustment's point-contiguous projection) against
+``project_points``; the closed-form four-point poses of ``rough_start`` against its DLT
 fallback; the one-call stacking of equal-sized views against the ragged path; the norm-bound
 shortcut of the intrinsic covariance against the eigenvalue test.
 """
@@ -17,7 +17,7 @@ from calibration.bundle_adjustment import (
     check_planar_board,
     stack_views,
 )
-from calibration.mei import MeiCamera, project_camera_points, project_vectorised
+from calibration.mei import MeiCamera, _project_vectorised, project_points
 from calibration.simulator import simulate_views
 
 
@@ -25,7 +25,7 @@ from calibration.simulator import simulate_views
 @pytest.mark.parametrize(
     "distortion", [[-0.05, 0.01, 0.002, -0.004], [-0.05, 0.01, 0.002, -0.004, 0.003]]
 )
-def test_project_vectorised_matches_project_camera_points(skew, distortion):
+def test_project_vectorised_matches_project_points(skew, distortion):
     rng = np.random.default_rng(3)
     points = rng.normal(size=(120, 3))
     points[:, 2] += 0.3  # a few behind the mirror
@@ -33,12 +33,10 @@ def test_project_vectorised_matches_project_camera_points(skew, distortion):
     camera = MeiCamera(
         np.array([[400.0, skew, 630.0], [0, 410.0, 430.0], [0, 0, 1]]), 0.95, distortion
     )
-    uv, valid, d_points, d_intr = project_camera_points(
-        points, camera.K, camera.xi, camera.D, return_jacobians=True
-    )
+    uv, valid, d_points, d_intr = project_points(camera, points, return_jacobians=True)
     assert 0 < valid.sum() < len(points)
     columns = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10])
-    uv2, valid2, d_points2, d_intr2 = project_vectorised(points.T.copy(), camera.vector, columns)
+    uv2, valid2, d_points2, d_intr2 = _project_vectorised(points.T.copy(), camera.vector, columns)
     np.testing.assert_array_equal(valid2, valid)
     np.testing.assert_array_equal(np.isnan(uv2.T), np.isnan(uv))
     np.testing.assert_allclose(uv2.T[valid], uv[valid], rtol=1e-13, atol=1e-9)
@@ -50,11 +48,11 @@ def test_project_vectorised_matches_project_camera_points(skew, distortion):
     np.testing.assert_allclose(d_intr2.transpose(2, 1, 0)[valid], d_intr[valid], atol=1e-12 * scale)
     # a subset of columns, in the asked order; values alone
     subset = [5, 0, 9]
-    _, _, _, d_subset = project_vectorised(points.T, camera.vector, subset)
+    _, _, _, d_subset = _project_vectorised(points.T, camera.vector, subset)
     np.testing.assert_allclose(
         d_subset.transpose(2, 1, 0)[valid], d_intr[valid][..., subset], atol=1e-12 * scale
     )
-    uv3, valid3 = project_vectorised(points.T, camera.vector)
+    uv3, valid3 = _project_vectorised(points.T, camera.vector)
     np.testing.assert_array_equal(uv3, uv2)
     np.testing.assert_array_equal(valid3, valid)
 

@@ -8,8 +8,6 @@ import pytest
 
 from calibration.mei import (
     MeiCamera,
-    intrinsics_to_vector,
-    project_camera_points,
     project_points,
     rodrigues,
     rotation_left_jacobian,
@@ -31,7 +29,7 @@ def _points(n=40, seed=0):
 def test_pinhole_special_case():
     # xi = 0 and no distortion: u = fx X/Z + skew Y/Z + cx
     X = np.array([[0.2, -0.1, 2.0], [1.0, 0.5, 4.0]])
-    uv, valid = project_camera_points(X, K, 0.0, np.zeros(4))
+    uv, valid = project_points(MeiCamera(K, 0.0, np.zeros(4)), X)
     expected = np.stack(
         [
             K[0, 0] * X[:, 0] / X[:, 2] + K[0, 1] * X[:, 1] / X[:, 2] + K[0, 2],
@@ -45,9 +43,7 @@ def test_pinhole_special_case():
 
 def test_parabolic_known_value():
     # xi = 1: a point on the horizon (z = 0) lands at radius fx from the principal point
-    uv, _ = project_camera_points(
-        np.array([3.0, 0.0, 0.0]), np.diag([100.0, 100.0, 1.0]), 1.0, np.zeros(4)
-    )
+    uv, _ = project_points(MeiCamera(np.diag([100.0, 100.0, 1.0]), 1.0), np.array([3.0, 0.0, 0.0]))
     np.testing.assert_allclose(uv, [100.0, 0.0], atol=1e-12)
 
 
@@ -56,23 +52,22 @@ def test_jacobians_match_finite_differences(terms):
     X = _points()
     D = D5[:terms]
     xi = 1.05
-    _, valid, d_points, d_intr = project_camera_points(X, K, xi, D, return_jacobians=True)
+    camera = MeiCamera(K, xi, D)
+    _, valid, d_points, d_intr = project_points(camera, X, return_jacobians=True)
     assert valid.all()
     h = 1e-6
     numeric = np.stack(
         [
-            (project_camera_points(X + e, K, xi, D)[0] - project_camera_points(X - e, K, xi, D)[0])
-            / (2 * h)
+            (project_points(camera, X + e)[0] - project_points(camera, X - e)[0]) / (2 * h)
             for e in np.eye(3) * h
         ],
         -1,
     )
     np.testing.assert_allclose(d_points, numeric, rtol=1e-5, atol=1e-4)
-    vector = intrinsics_to_vector(K, xi, D)
+    vector = camera.vector
 
     def project(v):
-        cam = MeiCamera.from_vector(v, 5)
-        return project_camera_points(X, cam.K, cam.xi, cam.D)[0]
+        return project_points(MeiCamera.from_vector(v, 5), X)[0]
 
     steps = np.maximum(np.abs(vector), 1e-2) * 1e-6
     numeric = np.stack(
@@ -117,27 +112,30 @@ def test_left_jacobian_gives_rotation_derivative(rvec):
 def test_unproject_inverts_project(xi):
     X = _points(seed=2)
     X[:, 2] = np.abs(X[:, 2]) + 1.5  # within the field where the distortion is invertible
-    uv, valid = project_camera_points(X, K, xi, D5)
-    rays, ok = unproject_points(uv, K, xi, D5)
+    camera = MeiCamera(K, xi, D5)
+    uv, valid = project_points(camera, X)
+    rays, ok = unproject_points(camera, uv)
     assert valid.all() and ok.all()
     np.testing.assert_allclose(rays, X / np.linalg.norm(X, axis=1, keepdims=True), atol=1e-9)
 
 
 def test_principal_point_lifts_to_the_axis():
-    rays, ok = unproject_points(np.array([[K[0, 2], K[1, 2]]]), K, 0.9, D5)
+    camera = MeiCamera(K, 0.9, D5)
+    rays, ok = unproject_points(camera, np.array([[K[0, 2], K[1, 2]]]))
     assert ok.all()
     np.testing.assert_allclose(rays[0], [0.0, 0.0, 1.0], atol=1e-15)
-    uv, valid = project_camera_points(np.array([0.0, 0.0, 2.0]), K, 0.9, D5)
+    uv, valid = project_points(camera, np.array([0.0, 0.0, 2.0]))
     assert valid and np.allclose(uv, K[:2, 2])
 
 
 def test_points_behind_the_mirror_are_flagged():
     # Xs_z + xi <= 0: directly behind (z < 0 on the axis), and the sphere centre itself
     X = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [0.1, 0.0, -1.0], [0.0, 0.1, 1.0]])
-    uv, valid = project_camera_points(X, K, 0.9, np.zeros(4))
+    camera = MeiCamera(K, 0.9, np.zeros(4))
+    uv, valid = project_points(camera, X)
     assert valid.tolist() == [False, False, False, True]
     assert np.isnan(uv[:3]).all() and np.isfinite(uv[3]).all()
-    _, valid, d_points, _ = project_camera_points(X, K, 0.9, np.zeros(4), return_jacobians=True)
+    _, valid, d_points, _ = project_points(camera, X, return_jacobians=True)
     assert np.isfinite(d_points[3]).all()
 
 
@@ -146,18 +144,9 @@ def test_pixels_outside_the_model_image_do_not_lift():
     xi = 1.5
     Kp = np.array([[400.0, 0.0, 600.0], [0.0, 400.0, 400.0], [0.0, 0.0, 1.0]])
     pixels = np.array([[600.0 + 400.0 * 2.0, 400.0], [600.0 + 400.0 * 0.5, 400.0]])
-    rays, ok = unproject_points(pixels, Kp, xi, np.zeros(4))
+    rays, ok = unproject_points(MeiCamera(Kp, xi, np.zeros(4)), pixels)
     assert ok.tolist() == [False, True]
     assert np.isnan(rays[0]).all() and np.isclose(np.linalg.norm(rays[1]), 1.0)
-
-
-def test_project_points_matches_camera_frame_projection():
-    obj = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
-    rvec, tvec = np.array([0.1, -0.3, 0.2]), np.array([0.5, -0.2, 1.5])
-    uv, valid = project_points(obj, rvec, tvec, K, 1.0, D5[:4])
-    expected, _ = project_camera_points(obj @ rodrigues(rvec).T + tvec, K, 1.0, D5[:4])
-    np.testing.assert_allclose(uv, expected)
-    assert valid.all()
 
 
 def test_distortion_size_is_validated():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.mei import project_points
+from calibration.mei import project_points, rodrigues
 from calibration.simulator import (
     IR_CAMERA,
     IR_IMAGE_SIZE,
@@ -30,7 +30,7 @@ def test_noise_free_corners_are_the_true_projections():
     for obj, img, rv, tv in zip(
         sim.corners.object_points, sim.corners.image_points, sim.rvecs, sim.tvecs, strict=True
     ):
-        expected, valid = project_points(obj, rv, tv, IR_CAMERA.K, IR_CAMERA.xi, IR_CAMERA.D)
+        expected, valid = project_points(IR_CAMERA, obj @ rodrigues(rv).T + tv)
         assert valid.all()
         np.testing.assert_allclose(img, expected, atol=1e-9)
         assert np.all((img >= 0) & (img < IR_IMAGE_SIZE))
