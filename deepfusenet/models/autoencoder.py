@@ -23,10 +23,26 @@ import numpy as np
 from keras import layers
 
 from deepfusenet.models.bottleneck import compile_classifier
+from deepfusenet.models.model_io import saved_layer
 from deepfusenet.models.sparsity import KLSparsity, validate_sparsity
 
 DEFAULT_CODE_INPUT_SIZE = 64
 DEFAULT_CODE_FILTERS = 16
+#: An autoencoder is named ``autoencoder_<stream>`` (the stream is read back from the name).
+AUTOENCODER_PREFIX = "autoencoder_"
+#: Suffix of the layer that gives the resized, scaled input to reconstruct.
+TARGET_SUFFIX = "_target"
+#: Suffix of the layer that gives the sigmoid code.
+CODE_SUFFIX = "_code"
+
+
+def _stream_of(autoencoder: keras.Model) -> str:
+    if not autoencoder.name.startswith(AUTOENCODER_PREFIX):
+        raise ValueError(
+            f"model {autoencoder.name!r} is not an autoencoder built by build_autoencoder "
+            f"(expected a name starting with {AUTOENCODER_PREFIX!r})"
+        )
+    return autoencoder.name.removeprefix(AUTOENCODER_PREFIX)
 
 
 def build_autoencoder(
@@ -51,20 +67,32 @@ def build_autoencoder(
     Returns
     -------
     keras.Model ``autoencoder_<stream>``: (None, S, S, 3) raw -> (None, C, C, 3) in [0, 1]. Its
-    layer ``<stream>_target`` gives the resized, scaled input to reconstruct; ``<stream>_code``
-    the sigmoid code.
+    layer ``<stream>_target`` gives the resized, scaled input to reconstruct
+    (:func:`reconstruction_target`); ``<stream>_code`` the sigmoid code
+    (:func:`encoder_from_autoencoder`).
+
+    Examples
+    --------
+    >>> model = build_autoencoder(32, "thermal", code_input_size=16, code_filters=8)
+    >>> model.output.shape, encoder_from_autoencoder(model, "thermal").output.shape
+    ((None, 16, 16, 3), (None, 4, 4, 8))
     """
     rho, beta = validate_sparsity(rho, beta)
     if code_input_size % 4 or code_input_size < 8:
         raise ValueError(f"code input size {code_input_size}: expected a multiple of 4, >= 8")
     inputs = keras.Input(shape=(image_size, image_size, 3), name=stream)
     x = layers.Resizing(code_input_size, code_input_size, name=f"{stream}_resize")(inputs)
-    target = layers.Rescaling(1.0 / 255.0, name=f"{stream}_target")(x)
+    target = layers.Rescaling(1.0 / 255.0, name=f"{stream}{TARGET_SUFFIX}")(x)
     x = layers.Conv2D(32, 3, strides=2, padding="same", activation="relu", name=f"{stream}_enc1")(
         target
     )
     code = layers.Conv2D(
-        code_filters, 3, strides=2, padding="same", activation="sigmoid", name=f"{stream}_code"
+        code_filters,
+        3,
+        strides=2,
+        padding="same",
+        activation="sigmoid",
+        name=f"{stream}{CODE_SUFFIX}",
     )(x)
     x = KLSparsity(rho, beta, name=f"{stream}_sparsity")(code)
     x = layers.Conv2DTranspose(
@@ -79,7 +107,7 @@ def build_autoencoder(
         name=f"{stream}_reconstruction",
         dtype="float32",
     )(x)
-    return keras.Model(inputs, outputs, name=f"autoencoder_{stream}")
+    return keras.Model(inputs, outputs, name=f"{AUTOENCODER_PREFIX}{stream}")
 
 
 def compile_autoencoder(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:
@@ -90,16 +118,15 @@ def compile_autoencoder(model: keras.Model, learning_rate: float = 1e-3) -> kera
 
 def reconstruction_target(autoencoder: keras.Model, images: np.ndarray, batch_size: int):
     """What the autoencoder reconstructs: ``images`` resized to C x C and scaled to [0, 1]."""
-    target_layer = next(layer for layer in autoencoder.layers if layer.name.endswith("_target"))
+    target_layer = saved_layer(autoencoder, _stream_of(autoencoder) + TARGET_SUFFIX)
     model = keras.Model(autoencoder.input, target_layer.output)
     return np.asarray(model.predict(images, batch_size=batch_size, verbose=0), dtype=np.float32)
 
 
 def encoder_from_autoencoder(autoencoder: keras.Model, stream: str) -> keras.Model:
     """The encoder half: raw (None, S, S, 3) -> sigmoid code (None, C/4, C/4, F), shared weights."""
-    return keras.Model(
-        autoencoder.input, autoencoder.get_layer(f"{stream}_code").output, name=f"{stream}_encoder"
-    )
+    code = saved_layer(autoencoder, stream + CODE_SUFFIX)
+    return keras.Model(autoencoder.input, code.output, name=f"{stream}_encoder")
 
 
 def build_safe_cnn(
@@ -111,6 +138,15 @@ def build_safe_cnn(
     -------
     keras.Model ``safe_cnn`` with inputs ``visual`` and ``thermal`` (None, S, S, 3) raw 0-255,
     output softmax (None, K).
+
+    Examples
+    --------
+    >>> encoders = [
+    ...     encoder_from_autoencoder(build_autoencoder(32, s, code_input_size=16), s)
+    ...     for s in ("visual", "thermal")
+    ... ]
+    >>> build_safe_cnn(*encoders, n_classes=4).output.shape
+    (None, 4)
     """
     for encoder in (visual_encoder, thermal_encoder):
         encoder.trainable = False

@@ -31,6 +31,8 @@ import keras
 import numpy as np
 from keras import layers
 
+from deepfusenet.models.model_io import saved_layer
+
 STREAMS = ("visual", "thermal")
 IMAGENET_BGR_MEAN = (103.939, 116.779, 123.68)
 
@@ -55,6 +57,11 @@ WEIGHT_SUFFIXES = (".weights.h5", ".h5", ".keras")
 
 class WeightsUnavailableError(RuntimeError):
     """The requested pretrained weights cannot be obtained (e.g. no internet for ``imagenet``)."""
+
+
+def conv_base_name(stream: str, backbone: str) -> str:
+    """``<stream>_<backbone>``, the name of a stream's conv base (e.g. ``visual_vgg16``)."""
+    return f"{stream}_{validate_backbone_name(backbone)}"
 
 
 def validate_backbone_name(backbone: str) -> str:
@@ -172,6 +179,12 @@ def build_conv_base(
         ``imagenet`` requested and the download fails.
     ValueError
         Bad backbone/stream/size, or a weights file that does not fit.
+
+    Examples
+    --------
+    >>> base = build_conv_base("vgg16", "visual", 32, weights="none")
+    >>> base.name, base.output.shape
+    ('visual_vgg16', (None, 1, 1, 512))
     """
     backbone = validate_backbone_name(backbone)
     if stream not in STREAMS:
@@ -183,7 +196,7 @@ def build_conv_base(
         )
     weights = validate_weights(weights)
     constructor = getattr(keras.applications, spec.constructor_name)
-    name = f"{stream}_{backbone}"
+    name = conv_base_name(stream, backbone)
     shape = (int(image_size), int(image_size), 3)
     if weights == "imagenet":
         try:
@@ -231,9 +244,17 @@ def split_at_freeze_boundary(base: keras.Model, backbone: str) -> tuple[keras.Mo
     prefix : keras.Model, base input -> freeze-boundary features, e.g. (None, 14, 14, 512) for
         VGG16 at 224 px; named ``<base>_prefix``.
     last_block : keras.Model, freeze-boundary features -> base output; named ``<base>_last_block``.
+
+    Examples
+    --------
+    >>> base = build_conv_base("vgg16", "visual", 32, weights="none")
+    >>> prefix, last_block = split_at_freeze_boundary(base, "vgg16")
+    >>> prefix.output.shape, last_block.output.shape
+    ((None, 2, 2, 512), (None, 1, 1, 512))
     """
     boundary = BACKBONES[validate_backbone_name(backbone)].freeze_boundary
-    boundary_output = base.get_layer(boundary).output
+    # The boundary is a keras.applications layer name; the base may come from a .keras file.
+    boundary_output = saved_layer(base, boundary).output
     prefix = keras.Model(base.input, boundary_output, name=f"{base.name}_prefix")
     last_block = keras.Model(boundary_output, base.output, name=f"{base.name}_last_block")
     return prefix, last_block

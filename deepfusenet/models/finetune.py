@@ -24,7 +24,8 @@ import math
 import keras
 
 from deepfusenet.models.backbone import caffe_preprocess_layer
-from deepfusenet.models.bottleneck import apply_layers, compile_classifier, head_layers
+from deepfusenet.models.bottleneck import Head, compile_classifier
+from deepfusenet.models.model_io import saved_layer
 
 LEARNING_RATE = 5e-4
 LOWER_LEARNING_RATE = 5e-5
@@ -32,17 +33,49 @@ MOMENTUM = 0.5
 
 
 def build_stream_model(base: keras.Model, stream: str, n_classes: int) -> keras.Model:
-    """``finetune_<stream>``: raw pixels -> preprocessing -> ``base`` -> a new head (see module)."""
+    """``finetune_<stream>``: raw pixels -> preprocessing -> ``base`` -> a new head (see module).
+
+    Parameters
+    ----------
+    base : keras.Model, the stream's conv base (:func:`~deepfusenet.models.backbone.build_conv_base`)
+    stream : ``"visual"`` or ``"thermal"``; the input is named after it
+    n_classes : number of classes K
+
+    Returns
+    -------
+    keras.Model: (None, S, S, 3) raw 0-255 -> softmax (None, K). ``Head.of(model, stream)``
+    gives its head, :func:`conv_base_of` its base.
+
+    Examples
+    --------
+    >>> from deepfusenet.models.backbone import build_conv_base
+    >>> base = build_conv_base("vgg16", "visual", 32, weights="none")
+    >>> model = build_stream_model(base, "visual", n_classes=3)
+    >>> model.name, model.output.shape, conv_base_of(model) is base
+    ('finetune_visual', (None, 3), True)
+    """
     inputs = keras.Input(shape=base.input.shape[1:], name=stream)
     x = base(caffe_preprocess_layer(f"{stream}_caffe_preprocess")(inputs))
-    outputs = apply_layers(x, head_layers(stream, n_classes))
+    outputs = Head.new(stream, n_classes)(x)
     return keras.Model(inputs, outputs, name=f"finetune_{stream}")
 
 
-def stream_head(stream_model: keras.Model, stream: str) -> list[keras.layers.Layer]:
-    """The head layers of a stream model, in order."""
-    names = ("flatten", "fc1", "dropout", "predictions")
-    return [stream_model.get_layer(f"{stream}_{name}") for name in names]
+def conv_base_of(model: keras.Model) -> keras.Model:
+    """The conv base nested in a stream model or a trainer (its one sub-model), also after a
+    reload from ``.keras``.
+
+    Raises
+    ------
+    ValueError
+        ``model`` does not hold exactly one nested model.
+    """
+    nested = [layer for layer in model.layers if isinstance(layer, keras.Model)]
+    if len(nested) != 1:
+        raise ValueError(
+            f"model {model.name!r} holds {len(nested)} nested models; expected a stream model "
+            "or trainer with one conv base"
+        )
+    return nested[0]
 
 
 def build_trainer(last_block: keras.Model, stream_model: keras.Model, stream: str) -> keras.Model:
@@ -51,9 +84,18 @@ def build_trainer(last_block: keras.Model, stream_model: keras.Model, stream: st
     Returns
     -------
     keras.Model ``finetune_<stream>_trainer`` with input ``<stream>_boundary_features``.
+
+    Examples
+    --------
+    >>> from deepfusenet.models.backbone import build_conv_base, split_at_freeze_boundary
+    >>> base = build_conv_base("vgg16", "visual", 32, weights="none")
+    >>> _, last_block = split_at_freeze_boundary(base, "vgg16")
+    >>> trainer = build_trainer(last_block, build_stream_model(base, "visual", 3), "visual")
+    >>> trainer.input.shape, trainer.output.shape
+    ((None, 2, 2, 512), (None, 3))
     """
     inputs = keras.Input(shape=last_block.input.shape[1:], name=f"{stream}_boundary_features")
-    outputs = apply_layers(last_block(inputs), stream_head(stream_model, stream))
+    outputs = Head.of(stream_model, stream)(last_block(inputs))
     return keras.Model(inputs, outputs, name=f"finetune_{stream}_trainer")
 
 
@@ -78,11 +120,11 @@ def copy_trainer_weights(trainer: keras.Model, stream_model: keras.Model, stream
     Layers are matched by name: the last block's layers inside ``<stream>_<backbone>``, the head
     layers at the top level.
     """
-    base = next(layer for layer in stream_model.layers if isinstance(layer, keras.Model))
-    block = next(layer for layer in trainer.layers if isinstance(layer, keras.Model))
+    base, block = conv_base_of(stream_model), conv_base_of(trainer)
     for layer in block.layers:
         if layer.weights:
-            base.get_layer(layer.name).set_weights(layer.get_weights())
-    for layer in stream_head(trainer, stream):
-        if layer.weights:
-            stream_model.get_layer(layer.name).set_weights(layer.get_weights())
+            saved_layer(base, layer.name).set_weights(layer.get_weights())
+    trained, target = Head.of(trainer, stream), Head.of(stream_model, stream)
+    for source, destination in zip(trained.layers, target.layers, strict=True):
+        if source.weights:
+            destination.set_weights(source.get_weights())

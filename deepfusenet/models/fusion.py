@@ -17,14 +17,28 @@ from __future__ import annotations
 import keras
 from keras import layers
 
-from deepfusenet.models.bottleneck import HEAD_DROPOUT, HEAD_UNITS, compile_classifier
-from deepfusenet.models.finetune import stream_head
+from deepfusenet.models.bottleneck import HEAD_DROPOUT, HEAD_UNITS, Head, compile_classifier
+from deepfusenet.models.model_io import saved_layer
+
+#: Layer names of the fusion head, reused as they are in the merged ``deepfusenet`` model.
+FUSION_CONCAT = "fusion_concat"
+FUSION_FC1 = "fusion_fc1"
+FUSION_DROPOUT = "fusion_dropout"
+PREDICTIONS = "predictions"
+FUSION_HEAD_LAYERS = (FUSION_CONCAT, FUSION_FC1, FUSION_DROPOUT, PREDICTIONS)
+
+
+def stream_embedding_name(stream: str) -> str:
+    """``<stream>_stream``, the name of a stream's embedding model inside ``deepfusenet``."""
+    return f"{stream}_stream"
 
 
 def stream_embedding(stream_model: keras.Model, stream: str) -> keras.Model:
     """``<stream>_stream``: raw pixels -> the ``<stream>_fc1`` activations; frozen, shared weights."""
     model = keras.Model(
-        stream_model.input, stream_model.get_layer(f"{stream}_fc1").output, name=f"{stream}_stream"
+        stream_model.input,
+        Head.of(stream_model, stream).fc1.output,
+        name=stream_embedding_name(stream),
     )
     model.trainable = False
     return model
@@ -33,18 +47,35 @@ def stream_embedding(stream_model: keras.Model, stream: str) -> keras.Model:
 def boundary_embedding(last_block: keras.Model, stream_model: keras.Model, stream: str):
     """Freeze-boundary features -> last block -> flatten -> fc1 (to embed cached features)."""
     inputs = keras.Input(shape=last_block.input.shape[1:], name=f"{stream}_boundary_features")
-    flatten, fc1 = stream_head(stream_model, stream)[:2]
-    return keras.Model(inputs, fc1(flatten(last_block(inputs))), name=f"{stream}_embedding")
+    head = Head.of(stream_model, stream)
+    features = head.fc1(head.flatten(last_block(inputs)))
+    return keras.Model(inputs, features, name=f"{stream}_embedding")
 
 
 def build_fusion_head(n_classes: int, embedding_size: int = HEAD_UNITS) -> keras.Model:
-    """``fusion_head``: inputs ``visual_embedding``, ``thermal_embedding`` -> softmax (None, K)."""
+    """``fusion_head``: inputs ``visual_embedding``, ``thermal_embedding`` -> softmax (None, K).
+
+    Parameters
+    ----------
+    n_classes : number of classes K
+    embedding_size : width of each stream embedding (the streams' ``<stream>_fc1`` units)
+
+    Returns
+    -------
+    keras.Model with layers :data:`FUSION_HEAD_LAYERS`, in that order.
+
+    Examples
+    --------
+    >>> head = build_fusion_head(n_classes=4)
+    >>> head.output.shape, saved_layer(head, FUSION_FC1).units
+    ((None, 4), 256)
+    """
     visual = keras.Input(shape=(embedding_size,), name="visual_embedding")
     thermal = keras.Input(shape=(embedding_size,), name="thermal_embedding")
-    x = layers.Concatenate(name="fusion_concat")([visual, thermal])
-    x = layers.Dense(HEAD_UNITS, activation="relu", name="fusion_fc1")(x)
-    x = layers.Dropout(HEAD_DROPOUT, name="fusion_dropout")(x)
-    outputs = layers.Dense(n_classes, activation="softmax", name="predictions", dtype="float32")(x)
+    x = layers.Concatenate(name=FUSION_CONCAT)([visual, thermal])
+    x = layers.Dense(HEAD_UNITS, activation="relu", name=FUSION_FC1)(x)
+    x = layers.Dropout(HEAD_DROPOUT, name=FUSION_DROPOUT)(x)
+    outputs = layers.Dense(n_classes, activation="softmax", name=PREDICTIONS, dtype="float32")(x)
     return keras.Model(
         {"visual_embedding": visual, "thermal_embedding": thermal}, outputs, name="fusion_head"
     )
@@ -63,18 +94,30 @@ def build_deepfusenet(
     Parameters
     ----------
     visual_model, thermal_model : the fine-tuned stream models (``finetune_<stream>``)
-    fusion_head : a trained :func:`build_fusion_head` model (its layers are reused)
+    fusion_head : a trained :func:`build_fusion_head` model (its layers are reused; it may be
+        loaded from ``.keras``)
+
+    Examples
+    --------
+    >>> from deepfusenet.models.backbone import build_conv_base
+    >>> from deepfusenet.models.finetune import build_stream_model
+    >>> streams = [
+    ...     build_stream_model(build_conv_base("vgg16", s, 32, weights="none"), s, 4)
+    ...     for s in ("visual", "thermal")
+    ... ]
+    >>> model = build_deepfusenet(*streams, build_fusion_head(4))
+    >>> sorted(model.input), model.output.shape
+    (['thermal', 'visual'], (None, 4))
     """
     shape = visual_model.input.shape[1:]
     visual = keras.Input(shape=shape, name="visual")
     thermal = keras.Input(shape=shape, name="thermal")
-    merged = fusion_head.get_layer("fusion_concat")(
+    concat, fc1, dropout, predictions = (saved_layer(fusion_head, n) for n in FUSION_HEAD_LAYERS)
+    merged = concat(
         [
             stream_embedding(visual_model, "visual")(visual),
             stream_embedding(thermal_model, "thermal")(thermal),
         ]
     )
-    x = fusion_head.get_layer("fusion_fc1")(merged)
-    x = fusion_head.get_layer("fusion_dropout")(x)
-    outputs = fusion_head.get_layer("predictions")(x)
+    outputs = predictions(dropout(fc1(merged)))
     return keras.Model({"visual": visual, "thermal": thermal}, outputs, name="deepfusenet")

@@ -6,6 +6,14 @@ registered. The inference models (``deepfusenet.keras``, ``finetune_*.keras``, `
 contain only standard Keras layers; the autoencoders carry :class:`~deepfusenet.models.sparsity.KLSparsity`.
 :func:`save_model` writes atomically: a temp ``.keras`` file in the same folder, then
 ``os.replace``, so a crash never leaves a truncated model behind.
+
+:func:`saved_layer` is the one place the kit reaches a layer by its name. A ``.keras`` file
+restores a model's layers and the names its builder gave them, not the Python handles the
+builder held, so the later stages (fine-tuning a reloaded model, fusing reloaded streams,
+resuming a run) can only find a layer of a model loaded from disk by that name. The names are
+constants of the builder modules (e.g. :data:`deepfusenet.models.fusion.FUSION_FC1`); code holding
+a model it built uses the handles the builders give (e.g.
+:class:`deepfusenet.models.bottleneck.Head`).
 """
 
 from __future__ import annotations
@@ -34,6 +42,40 @@ def load_model(path: str | Path, *, compile: bool = True) -> keras.Model:
     if not path.is_file():
         raise ValueError(f"model file {path} does not exist; train it with train.py first")
     return keras.saving.load_model(path, custom_objects=CUSTOM_OBJECTS, compile=compile)
+
+
+def saved_layer(model: keras.Model, name: str) -> keras.layers.Layer:
+    """The layer of ``model`` called ``name``, in a model built here or loaded from ``.keras``.
+
+    Parameters
+    ----------
+    model : keras.Model
+        A kit model (built, or loaded with :func:`load_model`).
+    name : str
+        The layer's name, one of the builder modules' layer-name constants.
+
+    Returns
+    -------
+    keras.layers.Layer
+
+    Raises
+    ------
+    ValueError
+        ``model`` has no layer of that name (the message lists the names it has).
+
+    Examples
+    --------
+    >>> model = keras.Sequential([keras.Input((2,)), keras.layers.Dense(1, name="fc")])
+    >>> saved_layer(model, "fc").units
+    1
+    """
+    for layer in model.layers:
+        if layer.name == name:
+            return layer
+    raise ValueError(
+        f"model {model.name!r} has no layer {name!r}; its layers are "
+        f"{[layer.name for layer in model.layers]} (was it built by another version of the kit?)"
+    )
 
 
 def save_model(model: keras.Model, path: str | Path) -> Path:

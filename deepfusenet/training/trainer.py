@@ -574,7 +574,7 @@ class Training:
         stream_models, prefixes, embedders = {}, {}, {}
         for stream in STREAMS:
             stream_model = load_model(self.run.model_path(f"finetune_{stream}"), compile=False)
-            base = stream_model.get_layer(f"{stream}_{self.backbone}")
+            base = next(layer for layer in stream_model.layers if isinstance(layer, keras.Model))
             prefixes[stream], last_block = split_at_freeze_boundary(base, self.backbone)
             embedders[stream] = boundary_embedding(last_block, stream_model, stream)
             stream_models[stream] = stream_model

@@ -40,7 +40,14 @@ from deepfusenet.data.dataset import discover  # noqa: E402
 from deepfusenet.export import onnx_export, quantize  # noqa: E402
 from deepfusenet.models.backbone import build_conv_base  # noqa: E402
 from deepfusenet.models.finetune import build_stream_model  # noqa: E402
-from deepfusenet.models.fusion import build_deepfusenet, build_fusion_head  # noqa: E402
+from deepfusenet.models.fusion import (  # noqa: E402
+    FUSION_FC1,
+    PREDICTIONS,
+    build_deepfusenet,
+    build_fusion_head,
+    stream_embedding_name,
+)
+from deepfusenet.models.model_io import saved_layer  # noqa: E402
 from deepfusenet.runtime import onnx_metadata  # noqa: E402
 from deepfusenet.runtime.vegetation_runtime import Unwrapper, VegetationRuntime, process_frames  # noqa: E402
 from plants18.generate import generate_sample  # noqa: E402
@@ -124,11 +131,13 @@ def unsaturate_head(model: keras.Model, feeds: dict[str, np.ndarray]) -> None:
     class), which makes any int8 agreement look perfect; a trained model is not like that.
     """
     streams = [
-        model.get_layer(f"{name}_stream").predict(feeds[name], batch_size=8, verbose=0)
+        saved_layer(model, stream_embedding_name(name)).predict(
+            feeds[name], batch_size=8, verbose=0
+        )
         for name in ("visual", "thermal")
     ]
-    embedded = np.asarray(model.get_layer("fusion_fc1")(np.concatenate(streams, axis=1)))
-    layer = model.get_layer("predictions")
+    embedded = np.asarray(saved_layer(model, FUSION_FC1)(np.concatenate(streams, axis=1)))
+    layer = saved_layer(model, PREDICTIONS)
     kernel, bias = layer.get_weights()
     logits = embedded @ kernel
     kernel = kernel * (2.0 / max(float(logits.std()), 1e-12))

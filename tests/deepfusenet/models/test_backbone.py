@@ -14,6 +14,7 @@ from deepfusenet.models.backbone import (
     freeze_lower_layers,
     split_at_freeze_boundary,
 )
+from deepfusenet.models.model_io import saved_layer
 
 SIZE = 32
 
@@ -73,8 +74,8 @@ def test_weights_from_a_keras_model_copied_by_name(tmp_path):
     source.save(path)
     loaded = build_conv_base("vgg16", "thermal", SIZE, weights=str(path))
     np.testing.assert_array_equal(
-        loaded.get_layer("block5_conv3").get_weights()[0],
-        source.get_layer("block5_conv3").get_weights()[0],
+        saved_layer(loaded, "block5_conv3").get_weights()[0],
+        saved_layer(source, "block5_conv3").get_weights()[0],
     )
 
 

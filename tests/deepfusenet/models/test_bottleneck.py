@@ -7,6 +7,7 @@ import numpy as np
 
 from deepfusenet.models.backbone import build_conv_base
 from deepfusenet.models.bottleneck import (
+    Head,
     build_feature_extractor,
     build_top_model,
     compile_top_model,
@@ -29,7 +30,8 @@ def test_top_model_layers():
     assert [layer.name for layer in model.layers] == [
         "visual_features", "visual_flatten", "visual_fc1", "visual_dropout", "visual_predictions",
     ]  # fmt: skip
-    assert model.get_layer("visual_fc1").units == 256
-    assert model.get_layer("visual_dropout").rate == 0.5
-    assert model.get_layer("visual_predictions").dtype_policy.name == "float32"
+    head = Head.of(model, "visual")
+    assert head.fc1.units == 256
+    assert head.dropout.rate == 0.5
+    assert head.predictions.dtype_policy.name == "float32"
     assert model.output.shape[1:] == (4,)

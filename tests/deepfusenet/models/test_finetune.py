@@ -12,15 +12,16 @@ from deepfusenet.models.backbone import (
     freeze_lower_layers,
     split_at_freeze_boundary,
 )
-from deepfusenet.models.bottleneck import build_top_model, copy_head_weights
+from deepfusenet.models.bottleneck import Head, build_top_model, copy_head_weights
 from deepfusenet.models.finetune import (
     build_stream_model,
     build_trainer,
     compile_trainer,
+    conv_base_of,
     copy_trainer_weights,
     learning_rate_schedule,
 )
-from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.models.model_io import load_model, save_model, saved_layer
 
 SIZE = 32
 
@@ -51,7 +52,7 @@ def test_trainer_on_boundary_features_equals_stream_model_and_copies_back(tmp_pa
     top = build_top_model(last_block.output.shape[1:], 3, "visual")
     copy_head_weights(top, model, "visual")
     np.testing.assert_array_equal(
-        model.get_layer("visual_fc1").get_weights()[0], top.get_layer("visual_fc1").get_weights()[0]
+        Head.of(model, "visual").fc1.get_weights()[0], Head.of(top, "visual").fc1.get_weights()[0]
     )
     trainer = compile_trainer(build_trainer(last_block, model, "visual"))
     x = np.random.default_rng(0).uniform(0, 255, (4, SIZE, SIZE, 3)).astype(np.float32)
@@ -60,12 +61,11 @@ def test_trainer_on_boundary_features_equals_stream_model_and_copies_back(tmp_pa
     trainer.fit(boundary, np.array([0, 1, 2, 0]), epochs=1, verbose=0)
     path = save_model(trainer, tmp_path / "trainer.keras")
     reloaded = load_model(path)  # as after a resume: a separate copy of the weights
-    for name in ("block5_conv3", "visual_predictions"):  # forget what was trained
-        layer = (
-            model.get_layer("visual_vgg16").get_layer(name)
-            if "block" in name
-            else model.get_layer(name)
-        )
+    # forget what was trained
+    for layer in (
+        saved_layer(conv_base_of(model), "block5_conv3"),
+        Head.of(model, "visual").predictions,
+    ):
         layer.set_weights([np.zeros_like(w) for w in layer.get_weights()])
     assert not np.allclose(np.asarray(model(x)), np.asarray(reloaded(boundary)), atol=1e-3)
     copy_trainer_weights(reloaded, model, "visual")

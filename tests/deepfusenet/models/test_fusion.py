@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 
 from deepfusenet.models.backbone import build_conv_base, freeze_lower_layers
-from deepfusenet.models.finetune import build_stream_model
-from deepfusenet.models.fusion import build_deepfusenet, build_fusion_head, stream_embedding
-from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.models.finetune import build_stream_model, conv_base_of
+from deepfusenet.models.fusion import (
+    build_deepfusenet,
+    build_fusion_head,
+    stream_embedding,
+    stream_embedding_name,
+)
+from deepfusenet.models.model_io import load_model, save_model, saved_layer
 
 SIZE = 32
 
@@ -42,7 +47,7 @@ def test_deepfusenet_inputs_outputs_and_round_trip(tmp_path):
     np.testing.assert_allclose(np.asarray(head(embeddings)), probabilities, atol=1e-5)
     loaded = load_model(save_model(model, tmp_path / "deepfusenet.keras"))
     np.testing.assert_allclose(np.asarray(loaded(pair)), probabilities, atol=1e-6)
-    assert loaded.get_layer("visual_stream").get_layer("visual_vgg16") is not None
+    assert conv_base_of(saved_layer(loaded, stream_embedding_name("visual"))).name == "visual_vgg16"
 
 
 def test_load_model_refusals(tmp_path):
