@@ -130,7 +130,11 @@ def rodrigues(rvecs: np.ndarray) -> np.ndarray:
 
 
 def rotation_and_left_jacobian(rvecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`rodrigues` and :func:`rotation_left_jacobian` of the same vectors, sharing work."""
+    """:func:`rodrigues` and the left Jacobian of SO(3) of the same vectors, sharing work.
+
+    The left Jacobian ``J_l`` (..., 3, 3) is such that ``R(r + d) ~ exp([J_l d]_x) R(r)``, so
+    ``d(R X)/d rvec = -[R X]_x J_l(rvec)``.
+    """
     rvecs = np.asarray(rvecs, dtype=np.float64)
     coef = _rotation_coefficients(rvecs)[..., None, None]  # a, b, c
     S = _skew_matrices(rvecs)
@@ -144,18 +148,6 @@ def rotation_and_left_jacobian(rvecs: np.ndarray) -> tuple[np.ndarray, np.ndarra
 #: The 3x3 identity (not to be modified).
 _EYE3 = np.eye(3)
 _EYE3.flags.writeable = False
-
-
-def rotation_left_jacobian(rvecs: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) left Jacobian ``J_l`` of SO(3): ``R(r + d) ~ exp([J_l d]_x) R(r)``.
-
-    It gives ``d(R X)/d rvec = -[R X]_x J_l(rvec)``.
-    """
-    rvecs = np.asarray(rvecs, dtype=np.float64)
-    _, b, c = _rotation_coefficients(rvecs)
-    S = _skew_matrices(rvecs)
-    eye = np.broadcast_to(np.eye(3), S.shape)
-    return eye + b[..., None, None] * S + c[..., None, None] * (S @ S)
 
 
 def rotation_to_rvec(R: np.ndarray) -> np.ndarray:

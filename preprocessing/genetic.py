@@ -54,23 +54,6 @@ class ClusterThresholds:
     evaluations: int
 
 
-def clustering_cost_pixels(values: np.ndarray, centres: np.ndarray) -> float:
-    """ClusteringCost2.m as written: ``sum_i min_k |x_i - m_k|`` over every pixel.
-
-    Parameters
-    ----------
-    values : (N,) or (H, W) ndarray, pixel values
-    centres : (K,) ndarray, cluster centres
-
-    Returns
-    -------
-    float, in the units of ``values`` times pixels.
-    """
-    x = np.asarray(values, dtype=np.float64).ravel()
-    m = np.asarray(centres, dtype=np.float64).ravel()
-    return float(np.abs(x[:, None] - m[None, :]).min(axis=1).sum())
-
-
 def clustering_cost_histogram(
     counts: np.ndarray, bin_values: np.ndarray, centres: np.ndarray
 ) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Thermal regions: histogram and CDF, Otsu and triangle thresholds, the vegetation thermal band
+"""Thermal regions: histogram, Otsu and triangle thresholds, the vegetation thermal band
 (T1, T2), day/night polarity, and region growing from seeds inside the band.
 
 Physics (dissertation, chapter 3.2): in long-wave infrared, vegetation transpires and has a low
@@ -112,29 +112,6 @@ def uniform_histogram(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
     bins = ((flat - np.float32(low)) * np.float32(scale)).astype(np.int32)
     np.minimum(bins, n_bins - 1, out=bins)
     return np.bincount(bins, minlength=n_bins).astype(np.int64)
-
-
-def cdf(counts: np.ndarray) -> np.ndarray:
-    """Cumulative distribution ``P(k) = sum_{i <= k} p_i`` of a histogram (eq. 20).
-
-    Parameters
-    ----------
-    counts : (B,) ndarray of non-negative counts
-
-    Returns
-    -------
-    (B,) float64 ndarray, non-decreasing, last element 1.
-
-    Raises
-    ------
-    ValueError
-        An empty histogram (all counts 0) or negative counts.
-    """
-    counts = np.asarray(counts, dtype=np.float64)
-    total = counts.sum()
-    if total <= 0 or (counts < 0).any():
-        raise ValueError("histogram must have non-negative counts and at least one pixel")
-    return np.cumsum(counts) / total
 
 
 def within_class_variance(counts: np.ndarray, centres: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from preprocessing.genetic import clustering_cost_histogram, clustering_cost_pixels  # noqa: E402
+from preprocessing.genetic import clustering_cost_histogram  # noqa: E402
 from preprocessing.thermal import histogram  # noqa: E402
 from preprocessing.trf import mndvi_mask, trf_details, trf_mask  # noqa: E402
 
@@ -82,6 +82,14 @@ def matlab_mndvi_mask(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
         for col in range(width):
             mask[row, col] = index[row][col] > threshold
     return mask
+
+
+def _matlab_clustering_cost(values, centres) -> float:
+    """ClusteringCost2.m as written: ``sum_i min_k |x_i - m_k|`` over every pixel (the reference
+    the histogram cost must equal)."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    m = np.asarray(centres, dtype=np.float64).ravel()
+    return float(np.abs(x[:, None] - m[None, :]).min(axis=1).sum())
 
 
 def _matlab_otsu(counts: list[int]) -> float:
@@ -174,10 +182,10 @@ def main() -> None:
     centres = np.array([40.2, 130.7, 200.1])
     population = np.random.default_rng(1).uniform(0, 255, (45, 3))
     same = float(clustering_cost_histogram(counts, levels, centres))
-    reference = clustering_cost_pixels(thermal, centres)
+    reference = _matlab_clustering_cost(thermal, centres)
     hist_single = _rate(lambda: clustering_cost_histogram(counts, levels, centres), 2000)
     hist_batched = 45 * _rate(lambda: clustering_cost_histogram(counts, levels, population), 500)
-    pixel_single = _rate(lambda: clustering_cost_pixels(thermal, centres), 20)
+    pixel_single = _rate(lambda: _matlab_clustering_cost(thermal, centres), 20)
     print("genetic search cost, K = 3 centres, 307,200 pixels, 256 bins")
     print(f"  histogram cost {same:.6f} vs pixel-wise {reference:.6f} (rel. diff "
           f"{abs(same - reference) / reference:.1e})")  # fmt: skip

@@ -10,7 +10,7 @@ from calibration.mei import (
     MeiCamera,
     project_points,
     rodrigues,
-    rotation_left_jacobian,
+    rotation_and_left_jacobian,
     rotation_to_rvec,
     unproject_points,
 )
@@ -100,7 +100,7 @@ def test_left_jacobian_gives_rotation_derivative(rvec):
     X = np.array([0.4, -1.2, 0.7])
     RX = rodrigues(rvec) @ X
     skew = np.array([[0, -RX[2], RX[1]], [RX[2], 0, -RX[0]], [-RX[1], RX[0], 0]])
-    analytic = -skew @ rotation_left_jacobian(rvec)
+    analytic = -skew @ rotation_and_left_jacobian(rvec)[1]
     h = 1e-6
     numeric = np.stack(
         [(rodrigues(rvec + e) @ X - rodrigues(rvec - e) @ X) / (2 * h) for e in np.eye(3) * h], 1

@@ -5,12 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from preprocessing.genetic import (
-    clustering_cost_histogram,
-    clustering_cost_pixels,
-    genetic_thresholds,
-)
+from preprocessing.genetic import clustering_cost_histogram, genetic_thresholds
 from preprocessing.thermal import histogram
+
+
+def _clustering_cost_pixels(values, centres) -> float:
+    """ClusteringCost2.m as written: ``sum_i min_k |x_i - m_k|`` over every pixel (the reference
+    the histogram cost must equal)."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    m = np.asarray(centres, dtype=np.float64).ravel()
+    return float(np.abs(x[:, None] - m[None, :]).min(axis=1).sum())
 
 
 def _two_temperatures(seed=0):
@@ -26,7 +30,7 @@ def test_histogram_cost_equals_pixel_cost_exactly_on_integer_centres():
     for centres in ([70.0, 170.0], [0.0, 128.0, 255.0], [100.0], [69.5, 170.5]):
         centres = np.array(centres)
         # Every term is an integer or half-integer: both sums are exact, so equal bit for bit.
-        assert float(clustering_cost_histogram(counts, levels, centres)) == clustering_cost_pixels(
+        assert float(clustering_cost_histogram(counts, levels, centres)) == _clustering_cost_pixels(
             image, centres
         )
 
@@ -39,7 +43,7 @@ def test_histogram_cost_equals_pixel_cost_on_random_centres_and_population():
     batched = clustering_cost_histogram(counts, levels, population)
     assert batched.shape == (16,)
     for member, cost in zip(population, batched, strict=True):
-        assert cost == pytest.approx(clustering_cost_pixels(image, member), rel=1e-12)
+        assert cost == pytest.approx(_clustering_cost_pixels(image, member), rel=1e-12)
 
 
 def test_genetic_thresholds_finds_the_two_modes_and_is_repeatable():

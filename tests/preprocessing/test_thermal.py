@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from preprocessing.thermal import (
-    cdf,
     histogram,
     in_band,
     infer_time_of_day,
@@ -29,14 +28,11 @@ def _bimodal(rng, shape=(40, 50), cool=60.0, warm=180.0, fraction=0.4):
     return np.clip(values, 0, 255).astype(np.uint8)
 
 
-def test_histogram_and_cdf_known_answer():
+def test_histogram_known_answer():
     image = np.array([[0, 1, 1], [3, 3, 3]], np.uint8)
     counts, edges = histogram(image)
     assert counts[:4].tolist() == [1, 2, 0, 3] and counts.sum() == 6
     assert edges[0] == -0.5 and edges[-1] == 255.5
-    np.testing.assert_allclose(cdf(counts)[:4], [1 / 6, 3 / 6, 3 / 6, 1.0])
-    with pytest.raises(ValueError, match="at least one pixel"):
-        cdf(np.zeros(4))
 
 
 def test_within_class_variance_matches_direct_definition():
