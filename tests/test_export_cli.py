@@ -112,11 +112,14 @@ def test_export_verifies_on_test_pairs_and_writes_metadata(run_folder, tmp_path,
     np.testing.assert_allclose(runtime_probs, keras_probs, atol=1e-5)
 
 
-def test_verification_pairs_cover_every_class():
-    pairs = [f"{name}{i}" for name in "abcd" for i in range(5)]
-    picked = export.spread(pairs, 4)
-    assert sorted({p[0] for p in picked}) == list("abcd") and len(set(picked)) == 4
-    assert export.spread(pairs[:3], 4) == pairs[:3]
+def test_label_region_of_the_run_reaches_the_onnx_metadata(tmp_path, capsys):
+    model = write_run(tmp_path / "run", tiny_fusion_model(seed=2), None)
+    run_json = tmp_path / "run" / "run.json"
+    run_json.write_text(json.dumps({**json.loads(run_json.read_text()), "label_region": 12}))
+    out = tmp_path / "centre.onnx"
+    assert export.main(export_args(model, out)) == 0
+    assert read_metadata(out).label_region == 12
+    assert read_metadata(out).extra["data_fingerprint"] == "test"
 
 
 def test_without_a_dataset_generated_pairs_are_used(tmp_path, capsys):
@@ -212,6 +215,13 @@ def test_bad_inputs_give_clear_errors(run_folder, tmp_path, capsys):
         (
             [*export_args(model, tmp_path / "a.onnx"), "--run-json", str(tmp_path / "r.json")],
             "r.json not found",
+        )
+    )
+    (tmp_path / "bad.json").write_text("{not json")
+    cases.append(
+        (
+            [*export_args(model, tmp_path / "a.onnx"), "--run-json", str(tmp_path / "bad.json")],
+            r"bad\.json is not readable JSON",
         )
     )
 

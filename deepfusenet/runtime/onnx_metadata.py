@@ -12,7 +12,7 @@ only ``onnxruntime`` (:func:`read_metadata`, :func:`load_session`), and this mod
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,10 @@ class ModelInfo:
     input_layout, pixel_range, channel_order : how to feed the inputs
     versions : library versions that produced the file (keras, tensorflow, tf2onnx, ...)
     extra : anything else worth keeping (backbone, data fingerprint, source model file, ...)
+    label_region : side, in scene pixels, of the window centre a scene-trained model was
+        labelled by (scene masks pool each window's probability over that centre); ``None`` when
+        whole windows were labelled. Stored as ``deepfusenet.label_region`` (a decimal string),
+        absent when ``None``.
     """
 
     model_kind: str
@@ -78,6 +82,7 @@ class ModelInfo:
     channel_order: Mapping[str, str] = field(default_factory=lambda: dict(CHANNEL_ORDER))
     versions: Mapping[str, str] = field(default_factory=dict)
     extra: Mapping[str, str] = field(default_factory=dict)
+    label_region: int | None = None
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -126,6 +131,8 @@ class ModelInfo:
             "versions": dict(self.versions),
             "extra": dict(self.extra),
         }
+        if self.label_region is not None:
+            values["label_region"] = str(int(self.label_region))
         return {
             PREFIX + key: value if isinstance(value, str) else json.dumps(value)
             for key, value in values.items()
@@ -160,67 +167,14 @@ class ModelInfo:
             for key in _JSON_OBJECTS:
                 parsed[key] = json.loads(ours.get(key, "{}"))
             parsed["image_size"] = int(ours["image_size"])
+            if "label_region" in ours:
+                parsed["label_region"] = int(ours["label_region"])
         except (json.JSONDecodeError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: malformed DeepFuseNet metadata ({error})") from None
         scalars = ("model_kind", "output", "input_layout", "pixel_range")
         scalars += ("thermal_normalisation", "weights", "precision")
         parsed.update({key: ours[key] for key in scalars})
         return cls(**parsed)
-
-
-def info_from_run(
-    run: Mapping[str, Any],
-    *,
-    model_kind: str,
-    inputs: Sequence[str],
-    output: str,
-    image_size: int,
-    versions: Mapping[str, str] | None = None,
-    source: str = "run.json",
-    **extra: str,
-) -> ModelInfo:
-    """Build a :class:`ModelInfo` from a training run's ``run.json`` contents.
-
-    Parameters
-    ----------
-    run : the parsed ``run.json`` (``classes``, ``vegetation_classes``, ``thermal_normalisation``,
-        ``weights``; ``image_size``, ``backbone``, ``precision``, ``data_fingerprint`` optional)
-    model_kind, inputs, output : see :class:`ModelInfo`
-    image_size : the exported model's input side; must equal ``run["image_size"]`` when present
-    versions : library versions (``deepfusenet.export.onnx_export.library_versions``)
-    source : name used in error messages (the ``run.json`` path)
-    **extra : more string facts to keep (e.g. ``source_model="deepfusenet.keras"``)
-
-    Raises
-    ------
-    ValueError
-        A required field is missing or the image size disagrees with the model's.
-    """
-    missing = [key for key in ("classes", "vegetation_classes", "weights") if key not in run]
-    if missing:
-        raise ValueError(f"{source} lacks {missing}; it must be a run folder's run.json")
-    if "image_size" in run and int(run["image_size"]) != int(image_size):
-        raise ValueError(
-            f"{source} says image_size {run['image_size']} but the model takes "
-            f"{image_size}x{image_size} inputs; is this run.json from the same run as the model?"
-        )
-    from preprocessing.image_io import THERMAL_NORMALISATION
-
-    facts = {"backbone": run.get("backbone"), "trained_precision": run.get("precision")}
-    facts["data_fingerprint"] = run.get("data_fingerprint")
-    facts.update(extra)
-    return ModelInfo(
-        model_kind=model_kind,
-        classes=tuple(run["classes"]),
-        vegetation_classes=tuple(run["vegetation_classes"]),
-        inputs=tuple(inputs),
-        output=output,
-        image_size=int(image_size),
-        thermal_normalisation=str(run.get("thermal_normalisation", THERMAL_NORMALISATION)),
-        weights=str(run["weights"]),
-        versions=dict(versions or {}),
-        extra={key: str(value) for key, value in facts.items() if value is not None},
-    )
 
 
 def write_metadata(model_proto: Any, info: ModelInfo) -> None:

@@ -23,7 +23,6 @@ writes ``OUT/probability/<name>.png`` (8-bit, 255 = probability 1) and ``OUT/mas
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -83,18 +82,15 @@ def _check_classes(classes: list[str], vegetation: list[str], source: str) -> No
 
 
 def _keras_classifier(model_path: Path, run_path: Path) -> WindowClassifier:
+    from deepfusenet.training.run_info import RunInfo
+
     if not run_path.is_file():
         raise ValueError(
             f"{run_path} is missing: a Keras model needs the run.json of its run folder (classes, vegetation_classes, image_size)"
         )
-    try:
-        run = json.loads(run_path.read_text())
-        classes, vegetation = list(run["classes"]), list(run["vegetation_classes"])
-        image_size = int(run["image_size"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-        raise ValueError(
-            f"{run_path} is not a run.json with classes, vegetation_classes, image_size: {error}"
-        ) from None
+    run = RunInfo.read(run_path)
+    classes, vegetation = list(run.classes), list(run.vegetation_classes)
+    image_size = run.image_size
     _check_classes(classes, vegetation, str(run_path))
     from deepfusenet.models.model_io import load_model
 

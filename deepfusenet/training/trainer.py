@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import json
 import math
 import os
 import resource
@@ -74,6 +75,7 @@ from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
 from deepfusenet.training.run_folder import RunFolder, read_json, write_json
+from deepfusenet.training.run_info import RUN_FILE, RunInfo
 from deepfusenet.training.strategy import make_strategy
 from preprocessing import image_io
 
@@ -90,6 +92,8 @@ DEFAULT_EPOCHS = {"bottleneck": 10, "autoencoder": 20, "safe_cnn": 20, "finetune
 NON_VEGETATION = "non_vegetation"
 # settings a resumed run must share with the run it continues
 RESUME_INVARIANTS = ("image_size", "backbone", "weights", "precision", "seed", "augmented_copies")
+# the manifest deepfusenet.scenes.scene_patches.build_patches writes into a scene-built dataset
+PATCHES_MANIFEST = "patches.json"
 
 
 @dataclass
@@ -134,6 +138,45 @@ def _source_digest(*modules: str) -> str:
     return digest.hexdigest()[:16]
 
 
+def dataset_label_region(data: str | Path) -> int | None:
+    """The label region of a scene-built dataset, from its ``patches.json``; ``None`` otherwise.
+
+    Parameters
+    ----------
+    data : the dataset root; a root built by :func:`deepfusenet.scenes.scene_patches.build_patches`
+        holds ``patches.json`` with ``window`` and ``label_region`` (scene pixels)
+
+    Returns
+    -------
+    int or None
+        The side of the window centre that labelled each training window; ``None`` when there is
+        no ``patches.json`` (plants18 data) or when whole windows were labelled (``label_region``
+        null or equal to ``window``), so later masks pool whole windows as this run's labels did.
+
+    Raises
+    ------
+    RunError
+        ``patches.json`` is not readable JSON, or its ``window`` / ``label_region`` are not
+        positive integers (the message names the file).
+    """
+    path = Path(data) / PATCHES_MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as error:
+        raise RunError(f"{path} is not readable JSON: {error}") from None
+    if not isinstance(manifest, dict):
+        raise RunError(f"{path} must hold a JSON object (the scene dataset's manifest)")
+    window, region = manifest.get("window"), manifest.get("label_region")
+    for name, value in (("window", window), ("label_region", region)):
+        if value is not None and (
+            not isinstance(value, int) or isinstance(value, bool) or value < 1
+        ):
+            raise RunError(f"{path}: {name} must be a positive integer or null, got {value!r}")
+    return None if region is None or region == window else region
+
+
 def configure_precision(precision: str) -> None:
     """Set the global Keras dtype policy: ``float32`` or ``mixed_bfloat16``."""
     if precision not in PRECISIONS:
@@ -169,6 +212,7 @@ class Training:
         self.classes = list(self.dataset.classes)
         self.vegetation_classes = self._vegetation_classes(config.vegetation_classes)
         self.data_fingerprint = fingerprint(self.dataset)
+        self.label_region = dataset_label_region(config.data)
         self.cache_root = Path(config.cache_dir) if config.cache_dir else self.run.root / "cache"
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
@@ -198,9 +242,10 @@ class Training:
                 for key in RESUME_INVARIANTS
                 if previous.get(key) != getattr(self.config, key)
             }
-            old_run = read_json(root / "run.json", {})
-            if old_run.get("data_fingerprint") not in (None, self.data_fingerprint):
-                changed["data_fingerprint"] = (old_run["data_fingerprint"], self.data_fingerprint)
+            if (root / RUN_FILE).is_file():
+                old_run = RunInfo.read(root / RUN_FILE)
+                if old_run.data_fingerprint not in (None, self.data_fingerprint):
+                    changed["data_fingerprint"] = (old_run.data_fingerprint, self.data_fingerprint)
             if changed:
                 raise RunError(
                     f"--resume {root}: settings differ from the interrupted run {changed}; "
@@ -213,22 +258,24 @@ class Training:
             )
         root.mkdir(parents=True, exist_ok=True)
         write_json(root / "args.json", asdict(self.config))
-        write_json(
-            root / "run.json",
-            {
-                "classes": self.classes,
-                "vegetation_classes": self.vegetation_classes,
-                "image_size": self.config.image_size,
-                "backbone": self.backbone,
-                "weights": self.weights,
-                "thermal_normalisation": image_io.THERMAL_NORMALISATION,
-                "data": str(Path(self.config.data).resolve()),
-                "data_fingerprint": self.data_fingerprint,
-                "precision": self.config.precision,
-                "seed": self.config.seed,
-                "stages": self.stages,
-                "keras_version": keras.__version__,
-            },
+        self.run_info().write(root / RUN_FILE)
+
+    def run_info(self) -> RunInfo:
+        """What ``run.json`` records of this run (:class:`~deepfusenet.training.run_info.RunInfo`)."""
+        return RunInfo(
+            classes=tuple(self.classes),
+            vegetation_classes=tuple(self.vegetation_classes),
+            image_size=self.config.image_size,
+            backbone=self.backbone,
+            weights=self.weights,
+            thermal_normalisation=image_io.THERMAL_NORMALISATION,
+            data=str(Path(self.config.data).resolve()),
+            data_fingerprint=self.data_fingerprint,
+            precision=self.config.precision,
+            seed=self.config.seed,
+            stages=tuple(self.stages),
+            keras_version=keras.__version__,
+            label_region=self.label_region,
         )
 
     def conv_base(self, stream: str) -> keras.Model:

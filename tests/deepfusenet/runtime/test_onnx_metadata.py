@@ -10,39 +10,32 @@ import onnxruntime
 import pytest
 from onnx import TensorProto, helper
 
-from deepfusenet.runtime.onnx_metadata import (
-    PREFIX,
-    ModelInfo,
-    info_from_run,
-    read_metadata,
-    write_metadata,
-)
+from deepfusenet.runtime.onnx_metadata import PREFIX, ModelInfo, read_metadata, write_metadata
 from preprocessing.image_io import THERMAL_NORMALISATION
 
-RUN = {
-    "classes": ["grass", "non_vegetation", "trees", "vegetation"],
-    "vegetation_classes": ["grass", "trees", "vegetation"],
+CLASSES = ["grass", "non_vegetation", "trees", "vegetation"]
+# what deepfusenet.export.run_metadata.info_from_run makes of a run (tests/deepfusenet/export)
+INFO = {
+    "model_kind": "deepfusenet",
+    "classes": tuple(CLASSES),
+    "vegetation_classes": ("grass", "trees", "vegetation"),
+    "inputs": ("visual", "thermal"),
+    "output": "probabilities",
     "image_size": 32,
-    "backbone": "vgg16",
-    "weights": "/w/vgg16_hed.weights.h5",
     "thermal_normalisation": THERMAL_NORMALISATION,
-    "data": "/data/plants18",
-    "data_fingerprint": "0123456789abcdef",
-    "precision": "bf16",
+    "weights": "/w/vgg16_hed.weights.h5",
+    "versions": {"keras": "3.15.1", "tensorflow": "2.21.0", "tf2onnx": "1.17.0"},
+    "extra": {
+        "backbone": "vgg16",
+        "trained_precision": "bf16",
+        "data_fingerprint": "0123456789abcdef",
+        "source_model": "deepfusenet.keras",
+    },
 }
 
 
 def info(**changes) -> ModelInfo:
-    made = info_from_run(
-        RUN,
-        model_kind="deepfusenet",
-        inputs=("visual", "thermal"),
-        output="probabilities",
-        image_size=32,
-        versions={"keras": "3.15.1", "tensorflow": "2.21.0", "tf2onnx": "1.17.0"},
-        source_model="deepfusenet.keras",
-    )
-    return ModelInfo(**{**made.__dict__, **changes})
+    return ModelInfo(**{**INFO, **changes})
 
 
 def identity_model() -> onnx.ModelProto:
@@ -57,16 +50,11 @@ def identity_model() -> onnx.ModelProto:
     return model
 
 
-def test_run_facts_reach_the_metadata():
+def test_facts_reach_the_props():
     made = info()
-    assert made.classes == tuple(RUN["classes"])
     assert made.vegetation_indices == [0, 2, 3]
-    assert made.thermal_normalisation == THERMAL_NORMALISATION
-    assert made.weights == RUN["weights"]
-    assert made.extra["trained_precision"] == "bf16"
-    assert made.extra["source_model"] == "deepfusenet.keras"
     props = made.to_props()
-    assert json.loads(props[PREFIX + "classes"]) == RUN["classes"]
+    assert json.loads(props[PREFIX + "classes"]) == CLASSES
     assert props[PREFIX + "image_size"] == "32"
     assert json.loads(props[PREFIX + "channel_order"])["visual"] == "RGB"
     assert json.loads(props[PREFIX + "versions"])["tf2onnx"] == "1.17.0"
@@ -110,20 +98,22 @@ def test_malformed_or_newer_metadata_is_refused():
         ModelInfo.from_props({**props, PREFIX + "format_version": "9"})
 
 
-def test_inconsistent_runs_are_refused():
-    with pytest.raises(ValueError, match=r"lacks \['classes'\]"):
-        info_from_run(
-            {k: v for k, v in RUN.items() if k != "classes"},
-            model_kind="deepfusenet",
-            inputs=("visual", "thermal"),
-            output="probabilities",
-            image_size=32,
-        )
-    with pytest.raises(ValueError, match="image_size 32 but the model takes 64x64"):
-        info_from_run(RUN, model_kind="deepfusenet", inputs=("visual",), output="p", image_size=64)
+def test_inconsistent_infos_are_refused():
     with pytest.raises(ValueError, match=r"vegetation classes \['moss'\] are not among"):
         info(vegetation_classes=("moss",))
     with pytest.raises(ValueError, match="no vegetation class given"):
         info(vegetation_classes=())
     with pytest.raises(ValueError, match="precision 'int4'"):
         info(precision="int4")
+
+
+@pytest.mark.parametrize("label_region", [None, 12])
+def test_label_region_round_trip(label_region):
+    props = info(label_region=label_region).to_props()
+    if label_region is None:
+        assert PREFIX + "label_region" not in props  # optional: absent = whole windows
+    else:
+        assert props[PREFIX + "label_region"] == "12"  # a decimal string
+    assert ModelInfo.from_props(props).label_region == label_region
+    with pytest.raises(ValueError, match="malformed"):
+        ModelInfo.from_props({**props, PREFIX + "label_region": "twelve"})

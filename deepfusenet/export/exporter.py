@@ -1,0 +1,398 @@
+"""Export a trained Keras model to ONNX for the robot, verified before it is kept.
+
+:func:`run_export` is what ``python export.py`` runs (``export.py`` only parses the command
+line into :class:`ExportOptions`). The float32 export (:func:`export_onnx_fp32`) is always made;
+``quantize="int8"`` (:func:`export_onnx_int8`) and ``fp16=True`` (:func:`export_onnx_fp16`) add
+``<out>.int8.onnx`` / ``<out>.fp16.onnx`` beside it. Every file is loaded back into onnxruntime
+and run on the same pairs as its reference (Keras for float32, the float32 ONNX for the copies):
+real test pairs of the run's dataset (``run.json`` "data") when present, else generated pixels.
+Max and mean absolute difference and top-1 agreement are printed; all outputs are staged as temp
+files and renamed into place only when every check passed, so a refused export keeps nothing.
+The ONNX files carry their metadata (:mod:`deepfusenet.runtime.onnx_metadata`, built from the
+run by :func:`deepfusenet.export.run_metadata.info_from_run`), which the runtime
+(``python -m deepfusenet.runtime``) reads.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import onnx
+
+from deepfusenet.export import onnx_export, quantize
+from deepfusenet.export.run_metadata import info_from_run
+from deepfusenet.runtime import onnx_metadata
+from deepfusenet.runtime.onnx_metadata import ModelInfo
+from deepfusenet.training.run_info import RUN_FILE, RunInfo
+
+FLOAT32_TOLERANCE = 1e-4
+DEFAULT_MIN_AGREEMENT = 0.99
+DEFAULT_VERIFY_PAIRS = 32
+DEFAULT_CALIBRATION_PAIRS = 32
+DEFAULT_SPEED_BATCH = 8
+
+
+class VerificationError(RuntimeError):
+    """An export was loaded back and did not reproduce its reference closely enough."""
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """What to export and how to verify it (the options of ``python export.py``).
+
+    Attributes
+    ----------
+    model : the ``RUN/<name>.keras`` file
+    out : the float32 ``.onnx`` file to write
+    run_json : the run's ``run.json`` (default: beside the model)
+    kind : which run-folder model (default: from the file name, else from its inputs)
+    opset : ONNX opset of the conversion
+    tolerance : largest max absolute probability difference float32 ONNX vs Keras accepted
+    verify_pairs : pairs every export is checked on
+    data : dataset root of the verification pairs (default: run.json "data")
+    seed : seed of generated pairs (when no dataset is found)
+    quantize : ``"int8"`` to also write ``<out>.int8.onnx``, else ``None``
+    fp16 : also write ``<out>.fp16.onnx`` (kept only when faster than float32 here)
+    min_agreement : smallest top-1 agreement with float32 a reduced-precision copy needs, in [0, 1]
+    calibration_pairs : train pairs int8 is calibrated on
+    speed_batch : batch size of the fp16 speed check
+    """
+
+    model: Path
+    out: Path
+    run_json: Path | None = None
+    kind: str | None = None
+    opset: int = onnx_export.DEFAULT_OPSET
+    tolerance: float = FLOAT32_TOLERANCE
+    verify_pairs: int = DEFAULT_VERIFY_PAIRS
+    data: Path | None = None
+    seed: int = 0
+    quantize: str | None = None
+    fp16: bool = False
+    min_agreement: float = DEFAULT_MIN_AGREEMENT
+    calibration_pairs: int = DEFAULT_CALIBRATION_PAIRS
+    speed_batch: int = DEFAULT_SPEED_BATCH
+
+
+@dataclass
+class Samples:
+    """Pairs every export is checked on, and the pairs int8 is calibrated on."""
+
+    feeds: dict[str, np.ndarray]
+    labels: np.ndarray | None
+    source: str
+    calibration: dict[str, np.ndarray]
+    calibration_source: str
+
+
+@dataclass
+class Staged:
+    """An export written to ``temp``, moved to ``final`` once every check passed."""
+
+    temp: Path
+    final: Path
+    summary: str
+
+
+def load_keras_model(path: Path):
+    """Load ``path`` with ``deepfusenet.models.model_io``, after checking it is a ``.keras`` archive."""
+    if not path.exists():
+        raise ValueError(f"model file {path} does not exist; train one with `python train.py`")
+    if path.suffix != ".keras" or not zipfile.is_zipfile(path):
+        raise ValueError(
+            f"model file {path} is not a Keras 3 .keras archive (got suffix {path.suffix!r}); "
+            "export.py takes the .keras models train.py writes into its run folder"
+        )
+    from deepfusenet.models import model_io
+
+    try:
+        return model_io.load_model(path, compile=False)
+    except Exception as error:  # Keras raises many types for damaged archives
+        raise ValueError(f"model file {path} could not be loaded by Keras: {error}") from error
+
+
+def resolve_kind(requested: str | None, model_path: Path, names: Sequence[str]) -> str:
+    """The model kind: ``--kind``, else the file name, else the inputs it has."""
+    kind = requested or onnx_export.model_kind_from_filename(model_path.name)
+    if kind:
+        return kind
+    if sorted(names) == sorted(onnx_export.TWO_STREAM_INPUTS):
+        return "deepfusenet"
+    if list(names) in (["visual"], ["thermal"]):
+        return f"finetune_{names[0]}"
+    raise ValueError(
+        f"{model_path} has inputs {list(names)}; expected inputs named 'visual' and 'thermal' "
+        "(two-stream) or one of them (single stream)"
+    )
+
+
+def check_writable(path: Path) -> None:
+    """Fail early, before any conversion, when ``path`` cannot be written."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise ValueError(f"output {path} is a folder; give a file name such as {path}/model.onnx")
+    if not folder.is_dir():
+        raise ValueError(f"output folder {folder} does not exist; create it first")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"output folder {folder} is not writable")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"output file {path} exists and is not writable")
+
+
+def load_run(model_path: Path, run_json: Path | None) -> tuple[RunInfo, Path]:
+    """The run's ``run.json`` (beside the model unless given) and its path.
+
+    Raises
+    ------
+    deepfusenet.training.run_info.RunInfoError
+        The file is missing or not a valid run.json (the message names it).
+    """
+    path = run_json or model_path.parent / RUN_FILE
+    missing_hint = (
+        "the export needs the run's classes and vegetation classes; pass --run-json RUN/run.json"
+    )
+    return RunInfo.read(path, missing_hint=missing_hint), path
+
+
+def dataset_root(run: RunInfo, run_path: Path, override: Path | None) -> Path | None:
+    """``--data``, else run.json's "data" (a relative path is tried from the run folder too)."""
+    if override is not None or not run.data:
+        return override
+    root = Path(run.data)
+    if not root.is_absolute() and not root.is_dir() and (run_path.parent / root).is_dir():
+        return run_path.parent / root
+    return root
+
+
+def spread(pairs: Sequence, n: int) -> list:
+    """At most ``n`` pairs evenly spaced through ``pairs`` (sorted by class: every class shows)."""
+    if len(pairs) <= n:
+        return list(pairs)
+    return [pairs[int(i)] for i in np.linspace(0, len(pairs) - 1, n).round()]
+
+
+def collect_samples(
+    root: Path | None, options: ExportOptions, image_size: int, names: Sequence[str]
+) -> Samples:
+    """Test pairs (and train pairs for calibration) of the run's dataset, else generated pairs."""
+    if root is not None and root.is_dir():
+        from deepfusenet.data.dataset import discover
+
+        dataset = discover(root)
+        test = spread(dataset.splits.get("test", []), options.verify_pairs)
+        calibration = spread(dataset.splits.get("train", []), options.calibration_pairs)
+        if test and calibration:
+            feeds, labels = quantize.pair_feeds(test, image_size, names)
+            calibration_feeds, _ = quantize.pair_feeds(calibration, image_size, names)
+            return Samples(
+                feeds,
+                labels,
+                f"{len(test)} test pairs of {root}",
+                calibration_feeds,
+                f"{len(calibration)} train pairs of {root}",
+            )
+    why = f"dataset {root} not found" if root is not None else "run.json names no dataset"
+    feeds = quantize.generated_feeds(options.verify_pairs, image_size, names, seed=options.seed)
+    calibration = quantize.generated_feeds(
+        options.calibration_pairs, image_size, names, options.seed + 1
+    )
+    return Samples(
+        feeds,
+        None,
+        f"{options.verify_pairs} generated pairs ({why})",
+        calibration,
+        f"{options.calibration_pairs} generated pairs ({why}; not representative of real frames)",
+    )
+
+
+def keras_inputs(feeds: dict[str, np.ndarray]):
+    """What ``model.predict`` takes: the array itself for one input, else the dict by name."""
+    return next(iter(feeds.values())) if len(feeds) == 1 else feeds
+
+
+def _temp_path(final: Path) -> Path:
+    return final.parent / f".{final.name}.{os.getpid()}.tmp"
+
+
+def _stage(model_proto: onnx.ModelProto, final: Path) -> Path:
+    temp = _temp_path(final)
+    onnx.save(model_proto, str(temp))
+    return temp
+
+
+def export_onnx_fp32(
+    model, info: ModelInfo, samples: Samples, out: Path, options: ExportOptions
+) -> Staged:
+    """Convert, attach metadata, stage, load back and compare with Keras on ``samples``."""
+    proto = onnx_export.keras_to_onnx(
+        model, expected_inputs=info.inputs, opset=options.opset, source=str(options.model)
+    )
+    reference_model = onnx_export.float32_model(model)
+    onnx_metadata.write_metadata(proto, info)
+    temp = _stage(proto, out)
+    session = quantize.load_session(temp)
+    onnx_probs = quantize.run_session(session, samples.feeds)
+    keras_feed = keras_inputs(samples.feeds)
+    keras_probs = reference_model.predict(keras_feed, batch_size=8, verbose=0)
+    agreement = quantize.compare_probabilities(keras_probs, onnx_probs)
+    line = f"fp32 ONNX vs Keras on {samples.source}: {agreement.describe()}"
+    if reference_model is not model:
+        original = model.predict(keras_feed, batch_size=8, verbose=0)
+        drift = quantize.compare_probabilities(original, onnx_probs)
+        line += f"\n  (vs the model's own reduced-precision compute: {drift.describe()})"
+    print(line)
+    if samples.labels is not None:
+        print(
+            f"  fp32 accuracy on the test split: {quantize.accuracy(onnx_probs, samples.labels):.1%}"
+        )
+    if not agreement.max_abs_diff <= options.tolerance:
+        raise VerificationError(
+            f"fp32 export differs from Keras by {agreement.max_abs_diff:.3g} > tolerance "
+            f"{options.tolerance:g}; nothing kept"
+        )
+    return Staged(temp, out, line)
+
+
+def _reduced_copy_check(
+    name: str, fp32_temp: Path, candidate_temp: Path, samples: Samples, min_agreement: float
+) -> tuple[str, float]:
+    reference = quantize.run_session(quantize.load_session(fp32_temp), samples.feeds)
+    candidate = quantize.run_session(quantize.load_session(candidate_temp), samples.feeds)
+    agreement = quantize.compare_probabilities(reference, candidate)
+    line = f"{name} ONNX vs fp32 ONNX on {samples.source}: {agreement.describe()}"
+    if samples.labels is not None:
+        line += (
+            f"; test accuracy {name} {quantize.accuracy(candidate, samples.labels):.1%}, "
+            f"fp32 {quantize.accuracy(reference, samples.labels):.1%}"
+        )
+    print(line)
+    if agreement.top1_agreement < min_agreement:
+        raise VerificationError(
+            f"{name} export agrees with float32 on {agreement.top1_agreement:.1%} of pairs, below "
+            f"--min-agreement {min_agreement:.1%}; nothing kept (calibrate on more pairs with "
+            "--calibration-pairs, or deploy the float32 model)"
+        )
+    return line, agreement.top1_agreement
+
+
+def _with_facts(temp: Path, info: ModelInfo, **facts: str) -> None:
+    proto = onnx.load(str(temp))
+    onnx_metadata.write_metadata(proto, replace(info, extra={**info.extra, **facts}))
+    onnx.save(proto, str(temp))
+
+
+def export_onnx_int8(
+    fp32: Staged, info: ModelInfo, samples: Samples, options: ExportOptions
+) -> Staged:
+    """Static QDQ int8 (per-channel weights) calibrated on ``samples.calibration``; verified."""
+    out = fp32.final.with_suffix(".int8.onnx")
+    temp = _temp_path(out)
+    print(f"int8: calibrating on {samples.calibration_source}")
+    quantize.quantize_int8(fp32.temp, temp, samples.calibration)
+    line, agreement = _reduced_copy_check("int8", fp32.temp, temp, samples, options.min_agreement)
+    int8_info = replace(info, precision="int8-qdq")
+    _with_facts(
+        temp,
+        int8_info,
+        calibration=samples.calibration_source,
+        top1_agreement_with_fp32=f"{agreement:.4f} on {samples.source}",
+    )
+    return Staged(temp, out, line)
+
+
+def export_onnx_fp16(
+    fp32: Staged, info: ModelInfo, samples: Samples, options: ExportOptions
+) -> Staged:
+    """float16 copy, kept only when it agrees and is faster than float32 here (measured)."""
+    out = fp32.final.with_suffix(".fp16.onnx")
+    temp = _stage(quantize.convert_fp16(onnx.load(str(fp32.temp))), out)
+    line, agreement = _reduced_copy_check("fp16", fp32.temp, temp, samples, options.min_agreement)
+    speeds = {
+        name: quantize.pairs_per_second(
+            quantize.load_session(path), samples.feeds, batch_size=options.speed_batch
+        )
+        for name, path in (("fp32", fp32.temp), ("fp16", temp))
+    }
+    ratio = speeds["fp16"] / speeds["fp32"]
+    speed = (
+        f"fp16 {speeds['fp16']:.1f} pairs/s vs fp32 {speeds['fp32']:.1f} pairs/s at batch "
+        f"{options.speed_batch}: {ratio:.2f}x"
+    )
+    print(f"  {speed}")
+    if ratio <= 1.0:
+        raise VerificationError(
+            f"fp16 is not faster than float32 on this machine ({speed}); nothing kept"
+        )
+    _with_facts(temp, replace(info, precision="fp16"), top1_agreement_with_fp32=f"{agreement:.4f}")
+    return Staged(temp, out, f"{line}; {speed}")
+
+
+def run_export(options: ExportOptions) -> list[Path]:
+    """Every requested export, verified and written atomically; returns the files written.
+
+    Steps: check every output is writable and the options are in range; load the Keras model and
+    its run.json; resolve the model kind; convert to float32 ONNX with the run's metadata and
+    compare it with Keras on the run's test pairs (:func:`collect_samples`); optionally make the
+    int8 / fp16 copies and compare them with the float32 file; only when every check passed are
+    the staged files renamed into place (nothing is kept otherwise).
+
+    Raises
+    ------
+    VerificationError
+        An export did not reproduce its reference closely enough (nothing written).
+    ValueError
+        Bad input: a missing or non-Keras model, a missing or malformed run.json, wrong inputs,
+        an unwritable output, options out of range (messages name the file or option).
+    deepfusenet.export.onnx_export.ConversionError
+        tf2onnx could not convert the model.
+    """
+    outputs = [options.out]
+    if options.quantize == "int8":
+        outputs.append(options.out.with_suffix(".int8.onnx"))
+    if options.fp16:
+        outputs.append(options.out.with_suffix(".fp16.onnx"))
+    for path in outputs:
+        check_writable(path)
+    if not 0.0 <= options.min_agreement <= 1.0:
+        raise ValueError(f"--min-agreement must be in [0, 1], got {options.min_agreement}")
+    if options.verify_pairs < 1 or options.calibration_pairs < 1:
+        raise ValueError("--verify-pairs and --calibration-pairs must be >= 1")
+    model = load_keras_model(options.model)
+    run, run_path = load_run(options.model, options.run_json)
+    kind = resolve_kind(options.kind, options.model, onnx_export.input_names(model))
+    names = onnx_export.EXPECTED_INPUTS[kind]
+    image_size = onnx_export.check_inputs(model, names, str(options.model))
+    info = info_from_run(
+        run,
+        model_kind=kind,
+        inputs=names,
+        output=onnx_export.OUTPUT_NAME,
+        image_size=image_size,
+        versions=onnx_export.library_versions(),
+        source=str(run_path),
+        source_model=options.model.name,
+        opset=str(options.opset),
+    )
+    samples = collect_samples(dataset_root(run, run_path, options.data), options, image_size, names)
+    staged: list[Staged] = []
+    try:
+        staged.append(export_onnx_fp32(model, info, samples, options.out, options))
+        if options.quantize == "int8":
+            staged.append(export_onnx_int8(staged[0], info, samples, options))
+        if options.fp16:
+            staged.append(export_onnx_fp16(staged[0], info, samples, options))
+        for item in staged:
+            os.replace(item.temp, item.final)
+    finally:
+        for item in staged:
+            item.temp.unlink(missing_ok=True)
+        for path in outputs:
+            _temp_path(path).unlink(missing_ok=True)
+    for item in staged:
+        print(f"wrote {item.final} ({item.final.stat().st_size / 1e6:.1f} MB)")
+    return [item.final for item in staged]
