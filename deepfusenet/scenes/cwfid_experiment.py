@@ -10,8 +10,11 @@ Steps (each written under ``--work``):
    ``scenes_val/`` (015-017) and ``scenes_test/`` (018-020) hold hard links to those scenes.
 2. ``patches/``: :func:`deepfusenet.scenes.scene_patches.build_patches` with splits train 001-014,
    val 015-017, test 018-020 (by scene, never by patch).
-3. ``run/``: ``python train.py --data patches --out run --weights W --image-size S
-   --stages bottleneck finetune fuse ...``. W defaults to
+3. ``run/``: :func:`deepfusenet.training.trainer.run_training`, in this process, with the
+   settings of ``python train.py --data patches --out run --weights W --image-size S
+   --batch-size 32 --stages bottleneck finetune fuse --bottleneck-epochs 8 --finetune-epochs 2
+   --fuse-epochs 4 --augmented-copies 1`` (the stages, epochs and copies are options here). W
+   defaults to
    ``../shared/weights/vgg16_hed_bsds500_notop.weights.h5``: VGG16 trained for *edge detection*
    (HED on BSDS500), **not ImageNet**; every report says so.
 4. The DeepFuseNet operating point is chosen on the validation scenes (the threshold of highest
@@ -21,23 +24,25 @@ Steps (each written under ``--work``):
    ``NDVI > 0.3`` row, the bar to clear. TRF runs too, but CWFID has no thermal band: its
    "thermal region" is grown on the NIR frame, so that row is not the thesis's TRF.
 
-``experiment.json`` records the commands, settings, chosen threshold and wall times.
+``experiment.json`` records the settings, the training configuration, the chosen threshold and
+the wall times.
 
 CLI::
 
     python -m deepfusenet.scenes.cwfid_experiment --work runs/cwfid [--scale 0.5 --window 24 --stride 12
-        --image-size 32 --max-per-class 800 --epochs ...] [--train-args "..."]
+        --image-size 32 --max-per-class 800 --stages ... --bottleneck-epochs 8 ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
-import shlex
-import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -50,11 +55,17 @@ from deepfusenet.scenes.scene_patches import (
 )
 from preprocessing.atomic_io import write_json_atomic
 
-REPO = Path(__file__).resolve().parents[1]
+if TYPE_CHECKING:
+    from deepfusenet.training.trainer import TrainConfig
+
+REPO = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("DEEPFUSENET_SHARED", REPO.parent / "shared"))
 CWFID = SHARED / "data" / "cwfid"
 HED_WEIGHTS = SHARED / "weights" / "vgg16_hed_bsds500_notop.weights.h5"
 SPLIT = "train:1-14,val:15-17,test:18-20"
+TRAIN_STAGES = ("bottleneck", "finetune", "fuse")
+TRAIN_EPOCHS = {"bottleneck": 8, "finetune": 2, "fuse": 4}
+TRAIN_BATCH_SIZE = 32
 WEIGHTS_NOTE = "VGG16 conv weights from HED edge detection on BSDS500 (not ImageNet)"
 
 
@@ -155,7 +166,44 @@ def choose_threshold(
     }
 
 
-def main(argv: list[str] | None = None) -> int:
+def train_config(args: argparse.Namespace) -> TrainConfig:
+    """The :class:`~deepfusenet.training.trainer.TrainConfig` of step 3 (module docstring)."""
+    from deepfusenet.training.trainer import DEFAULT_EPOCHS, TrainConfig
+
+    work = args.work
+    return TrainConfig(
+        data=str(work / "patches"),
+        out=str(work / "run"),
+        stages=list(args.stages),
+        epochs={
+            **DEFAULT_EPOCHS,
+            **{stage: getattr(args, f"{stage}_epochs") for stage in TRAIN_EPOCHS},
+        },
+        batch_size=TRAIN_BATCH_SIZE,
+        image_size=args.image_size,
+        weights=args.weights,
+        augmented_copies=args.augmented_copies,
+    )
+
+
+def train(config: TrainConfig) -> int:
+    """Run :func:`~deepfusenet.training.trainer.run_training`; 0, or 2 with the error printed."""
+    # tf.function retracing notices (one predict per split/stream) are expected, not a problem
+    logging.getLogger("tensorflow").setLevel(logging.ERROR)
+    from deepfusenet.data.dataset import DatasetError
+    from deepfusenet.models.backbone import WeightsUnavailableError
+    from deepfusenet.training.trainer import run_training
+
+    try:
+        run_training(config)
+    except (WeightsUnavailableError, DatasetError, ValueError) as error:
+        print(f"error: training failed: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m deepfusenet.scenes.cwfid_experiment``."""
     parser = argparse.ArgumentParser(
         prog="python -m deepfusenet.scenes.cwfid_experiment",
         description="Table 24 on CWFID: DeepFuseNet (HED edge-detection VGG16 weights) against NDVI/MNDVI.",
@@ -188,13 +236,28 @@ def main(argv: list[str] | None = None) -> int:
         help="label windows by their central N x N pixels and pool masks over the same centres",
     )
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument(
-        "--train-args",
-        default="--stages bottleneck finetune fuse --bottleneck-epochs 8 --finetune-epochs 2 --fuse-epochs 4 --augmented-copies 1",
-        help="more train.py arguments",
+    training = parser.add_argument_group("training (deepfusenet.training.trainer.run_training)")
+    training.add_argument(
+        "--stages",
+        nargs="+",
+        default=list(TRAIN_STAGES),
+        choices=["bottleneck", "autoencoder", "finetune", "fuse"],
+        help="training stages",
+    )
+    for stage, epochs in TRAIN_EPOCHS.items():
+        training.add_argument(
+            f"--{stage}-epochs", type=int, default=epochs, help=f"epochs of the {stage} stage"
+        )
+    training.add_argument(
+        "--augmented-copies", type=int, default=1, help="augmented passes cached for fine-tuning"
     )
     parser.add_argument("--skip-train", action="store_true", help="reuse WORK/run")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (module docstring); returns the exit code."""
+    args = build_parser().parse_args(argv)
     work = args.work
     record: dict = {
         "weights": args.weights,
@@ -230,32 +293,15 @@ def main(argv: list[str] | None = None) -> int:
     record["seconds"]["patches"] = time.perf_counter() - started
     print(f"patches: {manifest['counts']}", flush=True)
 
-    train_command = [
-        sys.executable,
-        str(REPO / "train.py"),
-        "--data",
-        str(work / "patches"),
-        "--out",
-        str(work / "run"),
-        "--weights",
-        args.weights,
-        "--image-size",
-        str(args.image_size),
-        "--batch-size",
-        "32",
-        *shlex.split(args.train_args),
-    ]
-    record["train_command"] = shlex.join(train_command)
+    config = train_config(args)
+    record["train_config"] = asdict(config)
     if not args.skip_train:
         started = time.perf_counter()
-        print(f"training: {record['train_command']}", flush=True)
-        done = subprocess.run(
-            train_command, cwd=REPO, env=os.environ | {"TF_CPP_MIN_LOG_LEVEL": "2"}
-        )
+        print(f"training into {config.out}", flush=True)
+        code = train(config)
         record["seconds"]["train"] = time.perf_counter() - started
-        if done.returncode != 0:
-            print(f"error: train.py exited with {done.returncode}", file=sys.stderr)
-            return done.returncode
+        if code != 0:
+            return code
 
     from deepfusenet.scenes.compare import compare_scenes
     from deepfusenet.scenes.scene_masks import load_classifier

@@ -48,3 +48,34 @@ def test_choose_threshold_known_answer(tmp_path):
     assert len(exact["grid"]) == 19 and exact["grid"][-1] == 0.95
     wide = choose_threshold(classifier, tmp_path / "wide", window=8, stride=8, batch_size=4)
     assert wide["val_ious"] == [0.5] * 19  # half of the true vegetation is found
+
+
+def test_training_config_is_the_old_train_command(tmp_path):
+    import train
+    from deepfusenet.scenes.cwfid_experiment import build_parser, train_config
+
+    work = tmp_path / "work"
+    config = train_config(build_parser().parse_args(["--work", str(work), "--weights", "W.h5"]))
+    # what the experiment used to run as `python train.py ...` in a subprocess
+    old = ["--data", str(work / "patches"), "--out", str(work / "run"), "--weights", "W.h5",
+           "--image-size", "32", "--batch-size", "32", "--stages", "bottleneck", "finetune",
+           "fuse", "--bottleneck-epochs", "8", "--finetune-epochs", "2", "--fuse-epochs", "4",
+           "--augmented-copies", "1"]  # fmt: skip
+    assert config == train.config_from_args(train.build_parser().parse_args(old))
+
+
+def test_training_runs_in_this_process(tmp_path, monkeypatch, capsys):
+    from deepfusenet.scenes.cwfid_experiment import build_parser, train, train_config
+    from deepfusenet.training import trainer
+
+    config = train_config(build_parser().parse_args(["--work", str(tmp_path)]))
+    seen = []
+    monkeypatch.setattr(trainer, "run_training", lambda config: seen.append(config) or {})
+    assert train(config) == 0 and seen == [config]
+
+    def refuse(config):
+        raise trainer.RunError("--out already holds files")
+
+    monkeypatch.setattr(trainer, "run_training", refuse)
+    assert train(config) == 2
+    assert "error: training failed: --out already holds files" in capsys.readouterr().err
