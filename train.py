@@ -8,8 +8,10 @@ plants18 dataset (generated into ``plants18/sample`` if missing) and the run fol
 Other modes:
 
 - ``python train.py --check-data --data DIR``: validate a dataset and exit (0 when usable);
-- ``python train.py --compare RUN --scenes DIR [...]``: DeepFuseNet masks against MNDVI and TRF
-  (handled by :mod:`deepfusenet.scenes.compare`, which parses the same command line).
+- ``python train.py --compare RUN --scenes DIR [--out DIR ...]``: DeepFuseNet masks against MNDVI
+  and TRF. :func:`main` hands such a command line, whole, to :func:`deepfusenet.scenes.compare.main`
+  before its own parser runs (the comparison's options are listed by
+  ``python -m deepfusenet.scenes.compare -h``; the ``--help`` of train.py names the mode).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ REPO_ROOT = Path(__file__).resolve().parent
 RUNS = Path("runs")
 STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
 EPOCH_OPTIONS = ("bottleneck", "autoencoder", "safe_cnn", "finetune", "fuse")
+# the option that makes train.py the comparison's command line (see main)
+COMPARE = "--compare"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
             "SAFE-CNN (3.3.4), fine-tuned streams (A.13) and the merged DeepFuseNet (A.14)."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog=(
+            f"comparison: python train.py {COMPARE} RUN --scenes DIR [--out DIR ...] is handed, "
+            "whole, to deepfusenet.scenes.compare before this parser runs (its options: "
+            "python -m deepfusenet.scenes.compare -h)"
+        ),
     )
     data = parser.add_argument_group("data")
     data.add_argument(
@@ -146,11 +155,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no per-epoch lines from Keras")
 
-    compare = parser.add_argument_group(
-        "comparison (delegated to deepfusenet.scenes.compare; see python -m deepfusenet.scenes.compare -h)"
-    )
-    compare.add_argument("--compare", metavar="RUN", help="compare RUN's DeepFuseNet on --scenes")
-    compare.add_argument("--scenes", metavar="DIR", help="scene folder for --compare")
     return parser
 
 
@@ -218,7 +222,8 @@ def config_from_args(args: argparse.Namespace):
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if "--compare" in argv or any(arg.startswith("--compare=") for arg in argv):
+    # the comparison has its own parser (with --scenes, --window, ...): it gets the whole line
+    if COMPARE in argv or any(arg.startswith(f"{COMPARE}=") for arg in argv):
         from deepfusenet.scenes.compare import main as compare_main
 
         return compare_main(argv)

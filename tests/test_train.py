@@ -151,3 +151,14 @@ def test_same_seed_repeats_the_run(tiny_sample, tmp_path):
         histories.append(json.loads((out / "history.json").read_text()))
     assert histories[0] == histories[1]
     assert histories[0]["safe_cnn"]["loss"][0] > 0
+
+
+@pytest.mark.parametrize("flag", [["--compare", "RUN"], ["--compare=RUN"]])
+def test_compare_is_handed_whole_to_the_comparison(monkeypatch, flag):
+    from deepfusenet.scenes import compare
+
+    seen = []
+    monkeypatch.setattr(compare, "main", lambda argv: seen.append(argv) or 7)
+    argv = [*flag, "--scenes", "DIR", "--out", "OUT", "--window", "24"]
+    assert train.main(argv) == 7 and seen == [argv]
+    assert "--compare" not in {a for g in train.build_parser()._actions for a in g.option_strings}
