@@ -62,10 +62,10 @@ class ModelInfo:
     input_layout, pixel_range, channel_order : how to feed the inputs
     versions : library versions that produced the file (keras, tensorflow, tf2onnx, ...)
     extra : anything else worth keeping (backbone, data fingerprint, source model file, ...)
-    label_region : side, in scene pixels, of the window centre a scene-trained model was
-        labelled by (scene masks pool each window's probability over that centre); ``None`` when
-        whole windows were labelled. Stored as ``deepfusenet.label_region`` (a decimal string),
-        absent when ``None``.
+    label_region : the side of the central square whose mask labelled each training window, in
+        pixels of the training window (``patches.json`` -> ``run.json`` ``label_region``); the
+        windowed inference pools each window's answer over that centre. None (key
+        ``deepfusenet.label_region`` absent): the whole window
     """
 
     model_kind: str
@@ -103,6 +103,11 @@ class ModelInfo:
         if int(self.image_size) < 1:
             raise ValueError(
                 f"image_size must be a positive number of pixels, got {self.image_size}"
+            )
+        if self.label_region is not None and int(self.label_region) < 1:
+            raise ValueError(
+                f"label_region must be a positive number of pixels or absent, got "
+                f"{self.label_region}"
             )
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision {self.precision!r} is not one of {PRECISIONS}")

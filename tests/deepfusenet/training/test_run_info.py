@@ -112,15 +112,19 @@ def test_reading_a_run_imports_no_tensorflow():
 
 # ------------------------------------------------------------- patches.json -> run.json -> ONNX
 def tiny_scenes(root: Path) -> Path:
-    """Three 16 x 24 scenes whose left 8 columns are vegetation."""
-    from deepfusenet.scenes.scene_patches import write_scene
+    """Three 16 x 24 scenes (visual/, ir/, masks/ PNGs) whose left 8 columns are vegetation."""
+    import cv2
 
+    for kind in ("visual", "ir", "masks"):
+        (root / kind).mkdir(parents=True)
     for number in range(1, 4):
         visual = np.zeros((16, 24, 3), np.uint8)
         visual[:, :8, 1] = 200
         mask = np.zeros((16, 24), np.uint8)
         mask[:, :8] = 255
-        write_scene(root, f"{number:03d}", visual, np.full((16, 24), 100, np.uint8), mask)
+        cv2.imwrite(str(root / "visual" / f"{number:03d}.png"), visual)
+        cv2.imwrite(str(root / "ir" / f"{number:03d}.png"), np.full((16, 24), 100, np.uint8))
+        cv2.imwrite(str(root / "masks" / f"{number:03d}.png"), mask)
     return root
 
 
