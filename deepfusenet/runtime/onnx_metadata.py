@@ -12,7 +12,7 @@ only ``onnxruntime`` (:func:`read_metadata`, :func:`load_session`), and this mod
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,61 +180,6 @@ class ModelInfo:
         scalars += ("thermal_normalisation", "weights", "precision")
         parsed.update({key: ours[key] for key in scalars})
         return cls(**parsed)
-
-
-def info_from_run(
-    run: Mapping[str, Any],
-    *,
-    model_kind: str,
-    inputs: Sequence[str],
-    output: str,
-    image_size: int,
-    versions: Mapping[str, str] | None = None,
-    source: str = "run.json",
-    **extra: str,
-) -> ModelInfo:
-    """Build a :class:`ModelInfo` from a training run's ``run.json`` contents.
-
-    Parameters
-    ----------
-    run : the parsed ``run.json`` (``classes``, ``vegetation_classes``, ``thermal_normalisation``,
-        ``weights``; ``image_size``, ``backbone``, ``precision``, ``data_fingerprint`` optional)
-    model_kind, inputs, output : see :class:`ModelInfo`
-    image_size : the exported model's input side; must equal ``run["image_size"]`` when present
-    versions : library versions (``deepfusenet.export.onnx_export.library_versions``)
-    source : name used in error messages (the ``run.json`` path)
-    **extra : more string facts to keep (e.g. ``source_model="deepfusenet.keras"``)
-
-    Raises
-    ------
-    ValueError
-        A required field is missing or the image size disagrees with the model's.
-    """
-    missing = [key for key in ("classes", "vegetation_classes", "weights") if key not in run]
-    if missing:
-        raise ValueError(f"{source} lacks {missing}; it must be a run folder's run.json")
-    if "image_size" in run and int(run["image_size"]) != int(image_size):
-        raise ValueError(
-            f"{source} says image_size {run['image_size']} but the model takes "
-            f"{image_size}x{image_size} inputs; is this run.json from the same run as the model?"
-        )
-    from preprocessing.image_io import THERMAL_NORMALISATION
-
-    facts = {"backbone": run.get("backbone"), "trained_precision": run.get("precision")}
-    facts["data_fingerprint"] = run.get("data_fingerprint")
-    facts.update(extra)
-    return ModelInfo(
-        model_kind=model_kind,
-        classes=tuple(run["classes"]),
-        vegetation_classes=tuple(run["vegetation_classes"]),
-        inputs=tuple(inputs),
-        output=output,
-        image_size=int(image_size),
-        thermal_normalisation=str(run.get("thermal_normalisation", THERMAL_NORMALISATION)),
-        weights=str(run["weights"]),
-        versions=dict(versions or {}),
-        extra={key: str(value) for key, value in facts.items() if value is not None},
-    )
 
 
 def write_metadata(model_proto: Any, info: ModelInfo) -> None:

@@ -26,7 +26,6 @@ writes ``OUT/probability/<name>.png`` (8-bit, 255 = probability 1) and ``OUT/mas
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -91,23 +90,16 @@ def _check_classes(classes: list[str], vegetation: list[str], source: str) -> No
 
 
 def _keras_classifier(model_path: Path, run_path: Path) -> WindowClassifier:
+    from deepfusenet.training.run_info import RunInfo
+
     if not run_path.is_file():
         raise ValueError(
             f"{run_path} is missing: a Keras model needs the run.json of its run folder (classes, vegetation_classes, image_size)"
         )
-    try:
-        run = json.loads(run_path.read_text())
-        classes, vegetation = list(run["classes"]), list(run["vegetation_classes"])
-        image_size = int(run["image_size"])
-        label_region = run.get("label_region")
-        label_region = None if label_region is None else int(label_region)
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-        raise ValueError(
-            f"{run_path} is not a run.json with classes, vegetation_classes, image_size (and an "
-            f"optional integer label_region): {error}"
-        ) from None
-    if label_region is not None and label_region < 1:
-        raise ValueError(f"{run_path}: label_region {label_region} must be a positive pixel count")
+    run = RunInfo.read(run_path)
+    classes, vegetation = list(run.classes), list(run.vegetation_classes)
+    image_size = run.image_size
+    label_region = run.label_region
     _check_classes(classes, vegetation, str(run_path))
     from deepfusenet.models.model_io import load_model
 
