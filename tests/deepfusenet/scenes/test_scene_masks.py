@@ -295,5 +295,5 @@ def test_keras_run_json_label_region_is_the_default_pooling_region(tmp_path):
     np.testing.assert_array_equal(by_model, explicit)
     assert not np.array_equal(by_model, whole)
     (run / "run.json").write_text(json.dumps({**settings, "label_region": "centre"}))
-    with pytest.raises(ValueError, match="optional integer label_region"):
+    with pytest.raises(ValueError, match="label_region must be an integer"):
         load_classifier(run)
