@@ -1,1 +1,21 @@
-"""runtime"""
+"""The robot runtime: onnxruntime + NumPy + OpenCV, never TensorFlow. ``python -m deepfusenet.runtime``."""
+
+from deepfusenet.lazy_exports import lazy_exports
+
+__all__, __getattr__ = lazy_exports(
+    __name__,
+    {
+        "VegetationRuntime": "vegetation_runtime",
+        "process_frames": "vegetation_runtime",
+        "frame_pairs": "vegetation_runtime",
+        "Unwrapper": "vegetation_runtime",
+        "to_model_input": "vegetation_runtime",
+        "ModelInfo": "onnx_metadata",
+        "read_metadata": "onnx_metadata",
+        "load_session": "onnx_metadata",
+        "probability_map": "windowed_inference",
+        "window_origins": "windows",
+        "extract_windows": "windows",
+        "pool_to_pixels": "windows",
+    },
+)
