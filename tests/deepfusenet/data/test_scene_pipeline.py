@@ -1,0 +1,101 @@
+"""Scene pipeline: split by scene, crops, one geometry for images and mask, full frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from deepfusenet.data.augment import AugmentParams
+from deepfusenet.data.scene_pipeline import split_scene_frames, training_dataset
+
+
+def blocky(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """(H, W) uint8 of 8 x 8 blocks, each 30 or 220: a mask follows from it exactly."""
+    cells = rng.choice(np.array([30, 220], np.uint8), size=(-(-height // 8), -(-width // 8)))
+    return np.kron(cells, np.ones((8, 8), np.uint8))[:height, :width]
+
+
+def write_scenes(root: Path, count: int = 6, height: int = 40, width: int = 48) -> Path:
+    rng = np.random.default_rng(0)
+    for kind in ("visual", "ir", "masks"):
+        (root / kind).mkdir(parents=True)
+    for number in range(1, count + 1):
+        grey = blocky(rng, height, width)
+        name = f"{number:03d}.png"
+        cv2.imwrite(str(root / "visual" / name), np.dstack([grey, 255 - grey, grey]))
+        cv2.imwrite(str(root / "ir" / name), grey)
+        cv2.imwrite(str(root / "masks" / name), np.where(grey > 128, 255, 0).astype(np.uint8))
+    return root
+
+
+def test_split_by_scene_gives_full_frames(tmp_path):
+    split = split_scene_frames(write_scenes(tmp_path), "train:1-4,val:5,test:6")
+    assert [frame.name for frame in split["train"]] == ["001", "002", "003", "004"]
+    assert [frame.name for frame in split["test"]] == ["006"]
+    frame = split["val"][0]
+    assert frame.visual.shape == (40, 48, 3) and frame.thermal.shape == (40, 48, 3)
+    assert set(np.unique(frame.mask)) <= {0, 1}
+    assert frame.inputs()["thermal"].shape == (1, 40, 48, 3)
+
+
+def test_augmentation_keeps_mask_and_images_aligned(tmp_path):
+    train = split_scene_frames(write_scenes(tmp_path), "train:1-6")["train"]
+    params = AugmentParams(brightness=0.0, contrast=0.0)  # geometry only: the mask is recomputable
+    dataset = training_dataset(train, crop=32, batch_size=16, seed=3, augment=params)
+    inputs, mask = next(iter(dataset))
+    visual, thermal, mask = (np.asarray(a) for a in (inputs["visual"], inputs["thermal"], mask))
+    assert visual.shape == (16, 32, 32, 3) and mask.shape == (16, 32, 32, 1)
+    assert set(np.unique(mask)) <= {0.0, 1.0}  # nearest neighbour: labels stay labels
+    from_visual = visual[..., 0] > 125
+    from_thermal = thermal[..., 0] > 125
+    # bilinear edges may differ from nearest-neighbour labels by a pixel; the rest must agree
+    assert np.mean(from_visual == (mask[..., 0] == 1)) > 0.97
+    assert np.mean(from_thermal == (mask[..., 0] == 1)) > 0.97
+    # and the geometry did change the crops (otherwise this test proves nothing)
+    unaugmented = training_dataset(train, crop=32, batch_size=16, seed=3, augment=None)
+    plain = np.asarray(next(iter(unaugmented))[0]["visual"])
+    assert np.mean(np.abs(plain - visual)) > 5.0
+
+
+def test_photometry_is_drawn_per_stream(tmp_path):
+    train = split_scene_frames(write_scenes(tmp_path), "train:1-6")["train"]
+    params = AugmentParams(
+        rotation_deg=0, shift=0, shear=0, zoom=0, horizontal_flip=False, brightness=0.3
+    )
+    augmented = next(iter(training_dataset(train, crop=32, batch_size=8, seed=1, augment=params)))
+    plain = next(iter(training_dataset(train, crop=32, batch_size=8, seed=1, augment=None)))
+    shift_visual = np.mean(
+        np.asarray(augmented[0]["visual"]) - np.asarray(plain[0]["visual"]), (1, 2, 3)
+    )
+    shift_thermal = np.mean(
+        np.asarray(augmented[0]["thermal"]) - np.asarray(plain[0]["thermal"]), (1, 2, 3)
+    )
+    np.testing.assert_array_equal(augmented[1], plain[1])  # no geometry: masks untouched
+    assert not np.allclose(shift_visual, shift_thermal, atol=1.0)
+
+
+def test_same_seed_same_batches(tmp_path):
+    train = split_scene_frames(write_scenes(tmp_path), "train:1-6")["train"]
+    first = next(iter(training_dataset(train, crop=16, batch_size=4, seed=7)))
+    second = next(iter(training_dataset(train, crop=16, batch_size=4, seed=7)))
+    np.testing.assert_array_equal(first[0]["visual"], second[0]["visual"])
+    np.testing.assert_array_equal(first[1], second[1])
+
+
+def test_bad_crop_and_split_are_refused(tmp_path):
+    root = write_scenes(tmp_path)
+    train = split_scene_frames(root, "train:1-6")["train"]
+    with pytest.raises(ValueError, match="--crop 64 is larger than training scene"):
+        training_dataset(train, crop=64)
+    with pytest.raises(ValueError, match="selects no train scenes"):
+        split_scene_frames(root, "val:1-6")
+
+
+def test_a_mask_of_another_size_names_the_file(tmp_path):
+    root = write_scenes(tmp_path)
+    cv2.imwrite(str(root / "masks" / "002.png"), np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match="002.png"):
+        split_scene_frames(root, "train:1-6")
