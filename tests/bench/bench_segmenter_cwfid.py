@@ -1,0 +1,190 @@
+"""CWFID: the dense segmenter against NDVI (fixed 0.3, Otsu per frame) and DVI fitted on train.
+
+    python tests/bench/bench_segmenter_cwfid.py --work runs/bench_segmenter_cwfid [--scale 1.0
+        --weights ../shared/weights/vgg16_hed_bsds500_notop.weights.h5 --precision bf16
+        --epochs 12 --steps-per-epoch 40 --crop 256 --batch-size 8 ...]
+
+CWFID images 001-020 (``../shared/data/cwfid``) in the scene layout of
+:func:`deepfusenet.scenes.cwfid_experiment.convert_cwfid`: visual = the red + NIR composite as it
+is (R = B = red, G = NIR), ir = its G channel, masks = CWFID's 0 (vegetation). With ``--scale``
+< 1 every frame is shrunk first (area; masks nearest) and ALL methods are scored on the shrunk
+pixels. Scenes: train 001-014, val 015-017, test 018-020.
+
+Rows, all pooled over the full test frames 018-020, on the same pixels:
+
+- the segmenter (:func:`deepfusenet.training.segment_stage.train_segmenter`), its threshold
+  chosen on val (015-017);
+- NDVI > 0.3 (fixed);
+- NDVI > Otsu's threshold of each frame's NDVI (automatic);
+- DVI = (NIR - red) / 255 > t with t FITTED ON THE TRAINING SCENES 001-014 (the value of highest
+  pooled IoU over every 1/255 step), the strongest simple baseline.
+
+The weights are named in the output: the default file is VGG16 from HED edge detection on
+BSDS500, NOT ImageNet. Not collected by pytest (opt-in benchmark).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import numpy as np  # noqa: E402
+
+from deepfusenet.data.scene_pipeline import SceneFrames, split_scene_frames  # noqa: E402
+from deepfusenet.scenes.cwfid_experiment import (  # noqa: E402
+    CWFID,
+    HED_WEIGHTS,
+    SPLIT,
+    WEIGHTS_NOTE,
+    convert_cwfid,
+)
+from deepfusenet.training.segment_stage import SegmentConfig, train_segmenter  # noqa: E402
+from preprocessing import metrics  # noqa: E402
+from preprocessing.atomic_io import write_json_atomic  # noqa: E402
+from preprocessing.indices import dvi, ndvi  # noqa: E402
+from preprocessing.thermal import otsu_threshold  # noqa: E402
+
+NDVI_FIXED = 0.3
+
+
+def bands(frame: SceneFrames) -> tuple[np.ndarray, np.ndarray]:
+    """(red, nir) (H, W) uint8 of a converted CWFID frame: visual R and the ir frame."""
+    return frame.visual[..., 0], np.round(frame.thermal[..., 0]).astype(np.uint8)
+
+
+def fit_dvi_threshold(frames: list[SceneFrames]) -> tuple[float, float]:
+    """The DVI threshold of highest pooled IoU on ``frames`` over every 1/255 step, and that IoU.
+
+    DVI of 8-bit bands is ``k / 255`` for an integer k in [-255, 255]; ``dvi > (k + 0.5) / 255``
+    for every k is scored at once from the histograms of vegetation and soil pixels.
+    """
+    vegetation = np.zeros(511, np.int64)
+    soil = np.zeros(511, np.int64)
+    for frame in frames:
+        red, nir = bands(frame)
+        levels = nir.astype(np.int64) - red.astype(np.int64) + 255
+        truth = frame.mask != 0
+        vegetation += np.bincount(levels[truth], minlength=511)
+        soil += np.bincount(levels[~truth], minlength=511)
+    # threshold between level k and k + 1: predicted vegetation = levels > k
+    tp = vegetation[::-1].cumsum()[::-1][1:]
+    fp = soil[::-1].cumsum()[::-1][1:]
+    fn = vegetation.sum() - tp
+    iou = tp / np.maximum(tp + fp + fn, 1)
+    best = int(np.argmax(iou))
+    return (best - 255 + 0.5) / 255.0, float(iou[best])
+
+
+def score(preds: list[np.ndarray], frames: list[SceneFrames]) -> dict[str, float]:
+    return metrics.pooled_metrics(preds, [frame.mask != 0 for frame in frames])
+
+
+def baselines(split: dict[str, list[SceneFrames]]) -> dict[str, dict]:
+    test = split["test"]
+    index = [ndvi(*bands(frame)) for frame in test]
+    rows = {
+        f"NDVI > {NDVI_FIXED} (fixed)": score([v > NDVI_FIXED for v in index], test),
+        "NDVI > Otsu per frame (auto)": score([v > otsu_threshold(v) for v in index], test),
+    }
+    threshold, train_iou = fit_dvi_threshold(split["train"])
+    preds = [dvi(*bands(frame)) > threshold for frame in test]
+    rows[f"DVI > {threshold:.4f} (fitted on train 001-014, train IoU {train_iou:.4f})"] = score(
+        preds, test
+    )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=Path("runs/bench_segmenter_cwfid"))
+    parser.add_argument("--cwfid", type=Path, default=CWFID)
+    parser.add_argument("--scale", type=float, default=1.0)
+    parser.add_argument("--weights", default=str(HED_WEIGHTS))
+    parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
+    parser.add_argument("--encoder-blocks", type=int, default=4)
+    parser.add_argument("--freeze-blocks", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=12)
+    parser.add_argument("--steps-per-epoch", type=int, default=40)
+    parser.add_argument("--crop", type=int, default=256)
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--learning-rate", type=float, default=5e-4)
+    parser.add_argument("--modality-dropout", type=float, default=0.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--resume", action="store_true")
+    args = parser.parse_args(argv)
+
+    scenes = args.work / f"scenes_scale{args.scale:g}"
+    if not (scenes / "masks").is_dir():
+        convert_cwfid(args.cwfid, scenes, scale=args.scale)
+    split = split_scene_frames(scenes, SPLIT)
+    height, width = split["test"][0].mask.shape
+    rows = baselines(split)
+    weights_note = WEIGHTS_NOTE if Path(args.weights) == HED_WEIGHTS else args.weights
+    print(
+        f"CWFID, test 018-020 at {width}x{height} (scale {args.scale:g}); weights: {weights_note}"
+    )
+
+    config = SegmentConfig(
+        scenes=scenes,
+        out=args.work / "segmenter",
+        split=SPLIT,
+        weights=args.weights,
+        encoder_blocks=args.encoder_blocks,
+        freeze_blocks=args.freeze_blocks,
+        crop=args.crop,
+        batch_size=args.batch_size,
+        epochs=args.epochs,
+        steps_per_epoch=args.steps_per_epoch,
+        learning_rate=args.learning_rate,
+        modality_dropout=args.modality_dropout,
+        precision=args.precision,
+        resume=args.resume,
+        seed=args.seed,
+    )
+    started = time.perf_counter()
+    result = train_segmenter(config)
+    wall = time.perf_counter() - started
+    name = (
+        f"segmenter (blocks {args.encoder_blocks}, {args.precision}, threshold "
+        f"{result['threshold']['threshold']:.2f} from val)"
+    )
+    rows = {name: result["test"], **rows}
+    print(
+        f"\npooled over test 018-020 ({result['test']['tp'] + result['test']['fn']} vegetation px)"
+    )
+    print(f"{'method':<72} {'IoU':>7} {'TPR':>7} {'FPR':>7} {'prec':>7} {'F1':>7}")
+    for method, row in rows.items():
+        print(
+            f"{method:<72} {row['iou']:7.4f} {row['tpr']:7.4f} {row['fpr']:7.4f} "
+            f"{row['precision']:7.4f} {row['f1']:7.4f}"
+        )
+    best_baseline = max(row["iou"] for method, row in rows.items() if method != name)
+    print(
+        f"\nsegmenter IoU {result['test']['iou']:.4f} vs best baseline {best_baseline:.4f} "
+        f"(target >= 0.93 and above every baseline: "
+        f"{'met' if result['test']['iou'] >= 0.93 and result['test']['iou'] > best_baseline else 'NOT met'})"
+    )
+    print(
+        f"stage wall time {wall:.0f} s (training {result['timings']['train']:.0f} s, "
+        f"{result['timings']['test_per_frame']:.2f} s per full test frame)"
+    )
+    write_json_atomic(
+        args.work / "bench_segmenter_cwfid.json",
+        {
+            "rows": rows,
+            "weights": weights_note,
+            "args": vars(args) | {"work": str(args.work), "cwfid": str(args.cwfid)},
+            "result": result,
+        },
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
