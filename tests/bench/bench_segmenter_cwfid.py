@@ -2,7 +2,11 @@
 
     python tests/bench/bench_segmenter_cwfid.py --work runs/bench_segmenter_cwfid [--scale 1.0
         --weights ../shared/weights/vgg16_hed_bsds500_notop.weights.h5 --precision bf16
-        --epochs 12 --steps-per-epoch 40 --crop 256 --batch-size 8 ...]
+        --encoder-blocks 4 --freeze-blocks 2 --epochs 15 --steps-per-epoch 20 --crop 256
+        --batch-size 8 --learning-rate 5e-4 ...]
+
+(the defaults; about 12 minutes of wall time on the shared 2-core CPU at full resolution).
+Set ``DEEPFUSENET_SHARED`` when ``../shared`` is not beside the repository.
 
 CWFID images 001-020 (``../shared/data/cwfid``) in the scene layout of
 :func:`deepfusenet.scenes.cwfid_experiment.convert_cwfid`: visual = the red + NIR composite as it
@@ -108,9 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", default=str(HED_WEIGHTS))
     parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
     parser.add_argument("--encoder-blocks", type=int, default=4)
-    parser.add_argument("--freeze-blocks", type=int, default=0)
-    parser.add_argument("--epochs", type=int, default=12)
-    parser.add_argument("--steps-per-epoch", type=int, default=40)
+    parser.add_argument("--freeze-blocks", type=int, default=2)
+    parser.add_argument("--epochs", type=int, default=15)
+    parser.add_argument("--steps-per-epoch", type=int, default=20)
     parser.add_argument("--crop", type=int, default=256)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--learning-rate", type=float, default=5e-4)

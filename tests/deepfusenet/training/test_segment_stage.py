@@ -47,8 +47,8 @@ def config(tmp_path: Path, **changes) -> SegmentConfig:
         "encoder_blocks": 2,
         "crop": 32,
         "batch_size": 8,
-        "epochs": 3,
-        "steps_per_epoch": 12,
+        "epochs": 2,
+        "steps_per_epoch": 8,
         "learning_rate": 2e-3,
         "overlays": 1,
     }
@@ -62,17 +62,17 @@ def test_a_tiny_run_learns_a_separable_task_and_writes_its_outputs(tmp_path):
     assert result["test"]["iou"] > 0.75
     assert result["threshold"]["threshold"] in result["threshold"]["grid"]
     assert result["threshold"]["iou"] == max(result["threshold"]["ious"])
-    assert len(result["history"]["val_iou"]) == 3
+    assert len(result["history"]["val_iou"]) == 2
     assert Path(result["model"]).is_file()
     assert all(Path(p).is_file() for p in result["plots"])
     assert set(result["timings"]) >= {"train", "threshold", "test", "test_per_frame"}
-    assert any("epoch 3/3" in line for line in lines)
+    assert any("epoch 2/2" in line for line in lines)
     json.dumps(result)  # a run.json can hold it
 
     # resume: the finished epochs are not repeated, one more is trained
-    again = train_segmenter(config(tmp_path, epochs=4, resume=True), log=lines.append)
-    assert len(again["history"]["val_iou"]) == 4
-    assert any("resuming after epoch 3/4" in line for line in lines)
+    again = train_segmenter(config(tmp_path, epochs=3, resume=True), log=lines.append)
+    assert len(again["history"]["val_iou"]) == 3
+    assert any("resuming after epoch 2/3" in line for line in lines)
 
 
 def test_threshold_is_the_best_pooled_iou_on_the_given_frames():
