@@ -221,6 +221,11 @@ def resize_square(image: np.ndarray, size: int) -> np.ndarray:
     return resized
 
 
+def thermal_to_rgb(thermal: np.ndarray) -> np.ndarray:
+    """(H, W) -> (H, W, 3): the thermal stream's 3-channel input for VGG16-like backbones."""
+    return np.repeat(thermal[:, :, None], 3, axis=2)
+
+
 def read_mask_ids(path: str | Path) -> np.ndarray:
     """Read a ground-truth mask as stored: (H, W) uint8 or uint16 ndarray.
 

@@ -77,7 +77,7 @@ def load_scene_frames(root: str | Path, *, class_ids: bool = False) -> list[Scen
         An unreadable file, or frames/masks whose sizes differ (naming the files).
     """
     root = Path(root)
-    scenes = discover_scenes(root / "visual", root / "ir", root / "masks")
+    scenes = discover_scenes(root)
     frames = []
     for scene in scenes:
         loaded = load_scene(scene)

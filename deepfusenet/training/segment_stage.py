@@ -42,11 +42,11 @@ from deepfusenet.data.scene_pipeline import (
 )
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.models.segmenter import build_segmenter
-from deepfusenet.scenes.compare import _overlay
 from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
 from deepfusenet.training.trainer import configure_precision
 from preprocessing import metrics
 from preprocessing.figures import save_figure
+from preprocessing.scene_io import overlay
 
 MODEL_FILE = "segmenter.keras"
 BEST_FILE = "segmenter_best.keras"
@@ -220,7 +220,7 @@ def _plot_overlay(frame: SceneFrames, pred: np.ndarray, iou: float, path: Path) 
     visual_axis, overlay_axis = figure.subplots(1, 2)
     visual_axis.imshow(frame.visual)
     visual_axis.set_title(f"{frame.name}: visual")
-    overlay_axis.imshow(_overlay(frame.visual, pred, frame.mask != 0))
+    overlay_axis.imshow(overlay(frame.visual, pred, frame.mask != 0))
     overlay_axis.set_title(f"TP green, FP red, FN blue; IoU {iou:.3f}")
     for axis in (visual_axis, overlay_axis):
         axis.set_axis_off()
