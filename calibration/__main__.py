@@ -17,6 +17,7 @@ import numpy as np
 
 from calibration.bundle_adjustment import SOLVERS
 from calibration.corners_io import read_corners, validate_corners
+from calibration.cross_check import DEFAULT_SPLITS, format_cross_check
 from calibration.dsc import CENTRE_RULES
 from calibration.methods import METHODS, add_fitness, calibrate, read_board_positions
 from calibration.result import write_calibration_json
@@ -80,7 +81,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     method.add_argument("--poly-degree", type=int, default=4, help="scaramuzza polynomial degree")
     method.add_argument("--holdout-folds", type=int, default=5, help="k-fold over views (0: skip)")
-    method.add_argument("--seed", type=int, default=0, help="shuffling of views into folds")
+    method.add_argument(
+        "--seed", type=int, default=0, help="shuffling of views into folds and cross-check halves"
+    )
+    method.add_argument(
+        "--reject-outliers",
+        action="store_true",
+        help="mei: remove corners whose residual exceeds 5 x the median and refit (else only "
+        "flagged)",
+    )
+    method.add_argument(
+        "--cross-check",
+        type=int,
+        nargs="?",
+        const=DEFAULT_SPLITS,
+        default=0,
+        metavar="K",
+        help=f"mei: split-half test over K random splits of the views (default {DEFAULT_SPLITS})",
+    )
     output = parser.add_argument_group("output")
     output.add_argument("--out", type=Path, required=True, help="calib.json to write")
     output.add_argument("--plots", type=Path, help="folder for the figures (Fig. 36-41)")
@@ -152,9 +170,50 @@ def print_summary(result: dict, out: Path) -> None:
         )
     for view in result.get("views_deactivated") or []:
         print(f"  deactivated {view['name']}: {view['reason']}")
+    _print_uncertainty(result)
     if result.get("rca") is not None:
         print(f"  RCA {result['rca']:.4f}   Pareto fitness {result['pareto_fitness']:.4f}")
     print(f"wrote {out}")
+
+
+def _print_uncertainty(result: dict) -> None:
+    """The uncertainty, outlier and cross-check lines of a mei result (nothing otherwise)."""
+    outliers = result.get("outliers")
+    if outliers is not None:
+        rejected = outliers["rejected"]
+        print(
+            f"  corner outliers (> {outliers['threshold_px']:.2f} px): "
+            f"{len(outliers['flagged'])} flagged"
+            + ("" if rejected is None else f", {len(rejected)} rejected")
+        )
+        for corner in (rejected if rejected is not None else outliers["flagged"])[:5]:
+            print(f"    {corner['view']} corner {corner['corner']}: {corner['residual_px']:.2f} px")
+    unc = result.get("uncertainty")
+    if unc is None:
+        return
+    noise = unc["noise"]
+    print(f"  noise sigma {noise['sigma_px']:.3f} px per axis ({noise['model']} model)")
+    print(
+        "  3-sigma: "
+        + "  ".join(f"{n} {d['value']:.2f} +- {d['3sigma']:.2f}" for n, d in unc["derived"].items())
+    )
+    if unc["valley"]["members"]:
+        print(f"  {'/'.join(unc['valley']['members'])}: poorly determined (flat valley)")
+    proj = unc.get("projection_3sigma_px")
+    if proj is not None:
+        print(
+            f"  projection 3-sigma: centre {proj['centre']:.2f} px, edge {proj['edge']:.2f} px, "
+            f"worst observed {proj['observed_worst']:.2f} px, worst {proj['worst']:.2f} px"
+        )
+    if result.get("cross_check") is not None:
+        from calibration.cross_check import CrossCheck
+
+        check = result["cross_check"]
+        print("  split-half cross-check:")
+        for line in format_cross_check(
+            CrossCheck(check["cases"], check["splits"], check["failures"])
+        ):
+            print(line)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
             holdout_folds=args.holdout_folds,
             seed=args.seed,
             poly_degree=args.poly_degree,
+            reject_outliers=args.reject_outliers,
+            cross_check_splits=args.cross_check,
         )
         if args.board_positions is not None:
             result = add_fitness(result, diagnostics, read_board_positions(args.board_positions))
@@ -191,6 +252,7 @@ def main(argv: list[str] | None = None) -> int:
             per_board_rms=diagnostics.per_board_rms,
             holdout_per_board_rms=diagnostics.holdout_per_board_rms,
             board_centres=diagnostics.board_centres,
+            projection_uncertainty=diagnostics.projection_uncertainty,
             fitted_label="all corners, poses refitted"
             if diagnostics.residuals is not None
             else "fitted corners",

@@ -613,13 +613,7 @@ def _normal_equations(problem: _Problem, x: np.ndarray, starts: np.ndarray) -> _
             G[:nf, n],
             np.zeros((0, 6)),
         )
-    if problem.points_per_view:
-        Jv = Jr.reshape(n + 1, 2, problem.n_views, -1).transpose(2, 0, 1, 3)
-        Jv = Jv.reshape(problem.n_views, n + 1, -1)
-        blocks = Jv @ Jv.transpose(0, 2, 1)  # (V, n + 1, n + 1)
-    else:
-        Jp = Jr.transpose(2, 0, 1)  # (M, n + 1, 2)
-        blocks = np.add.reduceat(Jp @ Jp.transpose(0, 2, 1), starts, axis=0)
+    blocks = _per_view_products(problem, Jr, starts)
     # contiguous blocks: the damped steps multiply them several times
     return _Normal(
         cost,
@@ -629,6 +623,71 @@ def _normal_equations(problem: _Problem, x: np.ndarray, starts: np.ndarray) -> _
         np.ascontiguousarray(blocks[:, :nf, nf:n]),
         blocks[:, :nf, n].sum(axis=0),
         np.ascontiguousarray(blocks[:, nf:n, n]),
+    )
+
+
+def _per_view_products(problem: _Problem, Jr: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(V, n + 1, n + 1) ``[J | r]^T [J | r]`` of each view's rows, from :func:`_jacobian_rows`."""
+    n = len(Jr) - 1
+    if problem.points_per_view:
+        Jv = Jr.reshape(n + 1, 2, problem.n_views, -1).transpose(2, 0, 1, 3)
+        Jv = Jv.reshape(problem.n_views, n + 1, -1)
+        return Jv @ Jv.transpose(0, 2, 1)
+    Jp = Jr.transpose(2, 0, 1)  # (M, n + 1, 2)
+    return np.add.reduceat(Jp @ Jp.transpose(0, 2, 1), starts, axis=0)
+
+
+@dataclass
+class ViewBlocks:
+    """Per-view pieces of the normal equations at a point of a bundle adjustment with poses.
+
+    Attributes
+    ----------
+    U : (V, nf, nf) ndarray, ``J_a,v^T J_a,v`` (intrinsic rows of view v)
+    W : (V, nf, 6) ndarray, ``J_a,v^T J_b,v`` (intrinsics x the view's pose)
+    V : (V, 6, 6) ndarray, ``J_b,v^T J_b,v``
+    sse : (V,) ndarray, the view's sum of squared residuals, px^2
+    n_residuals : (V,) int ndarray, residual components of the view (2 per point)
+    """
+
+    U: np.ndarray
+    W: np.ndarray
+    V: np.ndarray
+    sse: np.ndarray
+    n_residuals: np.ndarray
+
+
+def view_blocks(
+    object_points: list[np.ndarray],
+    image_points: list[np.ndarray],
+    camera: MeiCamera,
+    rvecs: np.ndarray,
+    tvecs: np.ndarray,
+    free: np.ndarray,
+) -> ViewBlocks:
+    """The per-view blocks of ``J^T J`` and the per-view residual sums at a fitted solution.
+
+    Parameters
+    ----------
+    object_points, image_points : per view (N_i, 3) board points and (N_i, 2) pixels
+    camera : intrinsics (the free ones are the columns of U and W)
+    rvecs, tvecs : (V, 3) poses
+    free : (11,) bool, see :func:`free_intrinsics_mask`
+
+    Returns
+    -------
+    ViewBlocks
+    """
+    problem, x = _make_problem(object_points, image_points, camera, rvecs, tvecs, free)
+    _, _, Jr = _jacobian_rows(problem, x)
+    blocks = _per_view_products(problem, Jr, _view_starts(problem))
+    nf, n = problem.n_free_intrinsics, len(Jr) - 1
+    return ViewBlocks(
+        U=blocks[:, :nf, :nf],
+        W=blocks[:, :nf, nf:n],
+        V=blocks[:, nf:n, nf:n],
+        sse=blocks[:, n, n].copy(),
+        n_residuals=2 * np.bincount(problem.view_of_point, minlength=problem.n_views),
     )
 
 

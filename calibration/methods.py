@@ -18,11 +18,14 @@ import numpy as np
 
 from calibration.bundle_adjustment import fit_poses, rms_of
 from calibration.corner_set import CornerSet, subset
+from calibration.cross_check import split_half_cross_check
 from calibration.dsc import calibrate_dsc, calibrate_dsc4, outer_corners
 from calibration.holdout import holdout_rms
 from calibration.mei import rodrigues
 from calibration.mei_calibration import MeiFit, calibrate_mei
+from calibration.outliers import OUTLIER_FACTOR, outlier_report, reject_corner_outliers
 from calibration.result import mei_result
+from calibration.uncertainty import ProjectionUncertainty, fit_uncertainty
 
 METHODS = ("mei", "dsc", "dsc4", "scaramuzza")
 
@@ -42,6 +45,7 @@ class Diagnostics:
         all corners with the method's intrinsics
     method_board_centres : (V, 3) the same from the method's own poses (dsc: from one point per
         board, so only loosely determined), or None
+    projection_uncertainty : the 3-sigma projection-uncertainty map (``mei``), or None
     """
 
     names: list[str]
@@ -52,6 +56,7 @@ class Diagnostics:
     holdout_per_board_rms: np.ndarray | None
     board_centres: np.ndarray | None
     method_board_centres: np.ndarray | None = None
+    projection_uncertainty: ProjectionUncertainty | None = None
 
 
 def fit_mei_method(
@@ -99,6 +104,8 @@ def calibrate(
     holdout_folds: int = 5,
     seed: int = 0,
     poly_degree: int = 4,
+    reject_outliers: bool = False,
+    cross_check_splits: int = 0,
 ) -> tuple[dict, Diagnostics]:
     """Run a method and measure it honestly.
 
@@ -112,6 +119,10 @@ def calibrate(
     holdout_folds : k of the k-fold held-out error (0 skips it)
     seed : shuffling of the views into folds
     poly_degree : polynomial degree of ``scaramuzza``
+    reject_outliers : ``mei``: remove corner outliers (:mod:`calibration.outliers`) and refit
+        before anything else; without it they are only flagged
+    cross_check_splits : ``mei``: run the split-half cross-check (:mod:`calibration.cross_check`)
+        over this many random splits of the used views (0: skip)
 
     Returns
     -------
@@ -122,17 +133,31 @@ def calibrate(
     ------
     ValueError
         an unknown ``method``, a fit that fails (see the method's function) or does not
-        converge (the message names its worst views).
+        converge (the message names its worst views), outlier rejection or a cross-check asked
+        of a method other than ``mei``.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    if (reject_outliers or cross_check_splits) and method != "mei":
+        raise ValueError(
+            f"outlier rejection and the cross-check need the full-grid fit (--method mei), not "
+            f"{method!r}"
+        )
+
+    def fit_this(c: CornerSet) -> MeiFit:
+        return fit_mei_method(
+            c, method, distortion_terms=distortion_terms, centre_rule=centre_rule, solver=solver
+        )
+
+    rejection = None
+    if reject_outliers:
+        rejection = reject_corner_outliers(corners, fit_this)
+        corners = rejection.corners
     if method == "scaramuzza":
         return _scaramuzza(corners, poly_degree=poly_degree, holdout_folds=holdout_folds)
 
     started = time.perf_counter()
-    fit = fit_mei_method(
-        corners, method, distortion_terms=distortion_terms, centre_rule=centre_rule, solver=solver
-    )
+    fit = fit_this(corners)
     seconds = time.perf_counter() - started
     if not fit.converged:
         worst = np.argsort(fit.per_view_rms)[::-1][:3]
@@ -155,15 +180,7 @@ def calibrate(
     if holdout_folds and used_corners.n_views >= 4:
         holdout = holdout_rms(
             used_corners,
-            lambda train: (
-                fit_mei_method(
-                    train,
-                    method,
-                    distortion_terms=distortion_terms,
-                    centre_rule=centre_rule,
-                    solver=solver,
-                ).camera
-            ),
+            lambda train: fit_this(train).camera,
             folds=holdout_folds,
             seed=seed,
         )
@@ -192,6 +209,11 @@ def calibrate(
     if method == "dsc":
         result["centre_rule"] = centre_rule
     result["solver"] = solver
+    projection = None
+    if method == "mei":
+        projection = _add_mei_uncertainty(
+            result, fit, corners, rejection, fit_this, cross_check_splits, seed
+        )
     K = fit.camera.K
     diagnostics = Diagnostics(
         names=used,
@@ -204,8 +226,53 @@ def calibrate(
         method_board_centres=board_centres_in_camera(
             used_corners.object_points, fit.rvecs, fit.tvecs
         ),
+        projection_uncertainty=projection,
     )
     return result, diagnostics
+
+
+def _add_mei_uncertainty(
+    result: dict,
+    fit: MeiFit,
+    corners: CornerSet,
+    rejection,
+    fit_this,
+    cross_check_splits: int,
+    seed: int,
+) -> ProjectionUncertainty | None:
+    """Add ``outliers``, ``uncertainty`` and (when asked) ``cross_check`` to a mei result."""
+    report = outlier_report(fit, corners)
+    result["outliers"] = {
+        "rule": f"corner residual > {OUTLIER_FACTOR:g} x the median corner residual",
+        "threshold_px": report.threshold_px,
+        "flagged": report.flagged,
+        "rejected": None if rejection is None else rejection.rejected,
+        "rejection_rounds": None if rejection is None else rejection.rounds,
+    }
+    if report.flagged:
+        result["notes"].append(
+            f"{len(report.flagged)} corner(s) flagged as outliers (see outliers.flagged; the "
+            "uncertainty includes them): --reject-outliers removes them and refits"
+        )
+    try:
+        uncertainty = fit_uncertainty(fit, corners)
+    except ValueError as error:
+        result["uncertainty"] = None
+        result["notes"].append(f"no uncertainty: {error}")
+        return None
+    result["uncertainty"] = uncertainty.to_json()
+    if cross_check_splits:
+
+        def quantities(half: CornerSet) -> dict[str, tuple[float, float]]:
+            half_fit = reject_corner_outliers(half, fit_this).fit if rejection else fit_this(half)
+            if not half_fit.converged:
+                raise ValueError(f"the fit did not converge ({half_fit.message})")
+            return fit_uncertainty(half_fit, half, with_projection=False).derived
+
+        used = subset(corners, fit.views_used)
+        check = split_half_cross_check(used, quantities, splits=cross_check_splits, seed=seed)
+        result["cross_check"] = check.to_json()
+    return uncertainty.projection
 
 
 def _scaramuzza(corners: CornerSet, *, poly_degree: int, holdout_folds: int):

@@ -5,7 +5,9 @@
   (where in the donut the model fits worst);
 - ``polar_r_theta.png``: board centres around the camera, azimuth theta and polar angle phi of
   :func:`calibration.spherical.rect2sphere`, coloured by each board's error;
-- ``per_board_errors.png``: per-board RMS, the method's own residual beside the held-out one.
+- ``per_board_errors.png``: per-board RMS, the method's own residual beside the held-out one;
+- ``projection_uncertainty.png`` (``mei``): the 3-sigma projection uncertainty across the image
+  (:mod:`calibration.uncertainty`), the observed corners' radii drawn as circles.
 
 The residuals plotted are the ones given by the caller; the CLI passes the all-corner residuals
 (intrinsics fixed, poses refitted on every corner) so that dsc's ~0 residual is not what is shown.
@@ -104,6 +106,46 @@ def plot_per_board(
     return _save(fig, path)
 
 
+def plot_projection_uncertainty(projection, path: Path, title: str) -> Path:
+    """Map of the 3-sigma projection uncertainty (px) with the observed region's circles.
+
+    ``projection`` is a :class:`calibration.uncertainty.ProjectionUncertainty`. The colour scale
+    stops at twice the worst value inside the observed region, where the calibration is
+    meant to be used; outside it the model extrapolates and the values grow.
+    """
+    fig = Figure(figsize=(7, 5.5))
+    ax = fig.subplots()
+    u, v = projection.u, projection.v
+    step_u = u[1] - u[0] if len(u) > 1 else 1.0
+    step_v = v[1] - v[0] if len(v) > 1 else 1.0
+    extent = (u[0] - step_u / 2, u[-1] + step_u / 2, v[-1] + step_v / 2, v[0] - step_v / 2)
+    vmax = 2.0 * projection.observed_worst
+    if not np.isfinite(vmax):
+        vmax = projection.worst
+    image = ax.imshow(projection.radius_3sigma, extent=extent, cmap="magma", vmin=0, vmax=vmax)
+    fig.colorbar(image, ax=ax, label="3-sigma projection uncertainty (pixels)", extend="max")
+    centre = projection.centre_pixel
+    angles = np.linspace(0, 2 * np.pi, 200)
+    for radius in (projection.r_inner, projection.r_outer):
+        ax.plot(
+            centre[0] + radius * np.cos(angles),
+            centre[1] + radius * np.sin(angles),
+            "--",
+            color="cyan",
+            lw=1,
+        )
+    ax.plot(*centre, "+", color="cyan", ms=10)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_xlabel("u (pixels)")
+    ax.set_ylabel("v (pixels)")
+    ax.set_title(
+        f"{title}\ncentre {projection.centre:.2f} px, observed edge {projection.edge:.2f} px, "
+        f"worst observed {projection.observed_worst:.2f} px (dashed: observed corners' radii)"
+    )
+    return _save(fig, path)
+
+
 def plot_calibration(
     out_dir: str | Path,
     *,
@@ -115,6 +157,7 @@ def plot_calibration(
     per_board_rms: np.ndarray,
     holdout_per_board_rms: np.ndarray | None,
     board_centres: np.ndarray | None,
+    projection_uncertainty=None,
     fitted_label: str = "fitted points",
 ) -> list[Path]:
     """Draw every figure whose data is available; return the files written.
@@ -126,6 +169,7 @@ def plot_calibration(
     center : principal point (pixels)
     per_board_rms : (V,) the method's RMS per board; holdout_per_board_rms : (V,) or None
     board_centres : (V, 3) board centres in the camera frame, or None
+    projection_uncertainty : a :class:`calibration.uncertainty.ProjectionUncertainty`, or None
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -161,4 +205,12 @@ def plot_calibration(
             fitted_label,
         )
     )
+    if projection_uncertainty is not None:
+        written.append(
+            plot_projection_uncertainty(
+                projection_uncertainty,
+                out / "projection_uncertainty.png",
+                f"{method}: projection uncertainty",
+            )
+        )
     return written

@@ -47,7 +47,9 @@ def test_mei_on_real_corners_with_plots(shared, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "rms (fitted points)" in printed and "holdout_rms (all corners)" in printed
     assert "UNDERDETERMINED" not in printed
-    assert len(list((tmp_path / "plots").glob("*.png"))) == 4
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5  # + projection_uncertainty.png
+    assert data["uncertainty"]["derived"]["cx"]["3sigma"] > 0 and "cross_check" not in data
+    assert "projection 3-sigma: centre" in printed
 
 
 def test_dsc_is_flagged_and_holdout_printed_beside_it(sim_file, tmp_path, capsys):
