@@ -648,6 +648,12 @@ class ViewBlocks:
     V : (V, 6, 6) ndarray, ``J_b,v^T J_b,v``
     sse : (V,) ndarray, the view's sum of squared residuals, px^2
     n_residuals : (V,) int ndarray, residual components of the view (2 per point)
+    g_a : (V, nf) ndarray, ``J_a,v^T r_v``, the view's gradient over the intrinsics
+    g_b : (V, 6) ndarray, ``J_b,v^T r_v``, over its pose (~0 at a converged fit)
+    jacobian : (M, 2, nf + 6) ndarray, each point's rows: d(u, v) / d(free intrinsics, its
+        view's rvec and tvec)
+    residuals : (M, 2) ndarray, projected minus observed, px
+    view_of_point : (M,) int ndarray
     """
 
     U: np.ndarray
@@ -655,6 +661,11 @@ class ViewBlocks:
     V: np.ndarray
     sse: np.ndarray
     n_residuals: np.ndarray
+    g_a: np.ndarray
+    g_b: np.ndarray
+    jacobian: np.ndarray
+    residuals: np.ndarray
+    view_of_point: np.ndarray
 
 
 def view_blocks(
@@ -688,6 +699,11 @@ def view_blocks(
         V=blocks[:, nf:n, nf:n],
         sse=blocks[:, n, n].copy(),
         n_residuals=2 * np.bincount(problem.view_of_point, minlength=problem.n_views),
+        g_a=blocks[:, :nf, n].copy(),
+        g_b=blocks[:, nf:n, n].copy(),
+        jacobian=Jr[:n].transpose(2, 1, 0).copy(),
+        residuals=Jr[n].T.copy(),
+        view_of_point=problem.view_of_point,
     )
 
 

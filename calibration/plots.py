@@ -126,22 +126,24 @@ def plot_projection_uncertainty(projection, path: Path, title: str) -> Path:
     fig.colorbar(image, ax=ax, label="3-sigma projection uncertainty (pixels)", extend="max")
     centre = projection.centre_pixel
     angles = np.linspace(0, 2 * np.pi, 200)
-    for radius in (projection.r_inner, projection.r_outer):
+    for k, radius in enumerate((projection.r_inner, projection.r_outer)):
         ax.plot(
             centre[0] + radius * np.cos(angles),
             centre[1] + radius * np.sin(angles),
             "--",
             color="cyan",
             lw=1,
+            label="observed corners' radii" if k == 0 else None,
         )
     ax.plot(*centre, "+", color="cyan", ms=10)
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_xlabel("u (pixels)")
     ax.set_ylabel("v (pixels)")
+    ax.legend(loc="lower right", fontsize=7)
     ax.set_title(
-        f"{title}\ncentre {projection.centre:.2f} px, observed edge {projection.edge:.2f} px, "
-        f"worst observed {projection.observed_worst:.2f} px (dashed: observed corners' radii)"
+        f"{title}\ncentre {projection.centre:.2f} px, edge {projection.edge:.2f} px, "
+        f"worst observed {projection.observed_worst:.2f} px"
     )
     return _save(fig, path)
 

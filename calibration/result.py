@@ -8,7 +8,9 @@ without a view, its pose refitted on all its corners), ``K`` (3x3), ``xi``, ``D`
 observed corners around the principal point, pixels; what ``preprocessing.omni`` reads).
 Mei-model methods add ``refit_rms``, ``refit_per_view_rms``, ``holdout_per_view_rms``,
 ``holdout_folds``, ``distortion_terms``, ``rvecs``, ``tvecs``, ``n_residuals``, ``n_unknowns``,
-``converged``, ``message`` and ``notes``. NaN is written as null (strict JSON).
+``converged``, ``message`` and ``notes``; ``mei`` adds ``uncertainty``, ``outliers`` and, with
+``--cross-check``, ``cross_check`` (:mod:`calibration.methods`). NaN is written as null (strict
+JSON).
 """
 
 from __future__ import annotations

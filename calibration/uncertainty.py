@@ -9,6 +9,13 @@
    blocks are eliminated by the Schur complement ``S = A - B D^-1 B^T = sum_v S_v``. Pooled
    noise: ``Cov = sigma^2 S^-1``; per-view noise (the unweighted fit's sandwich):
    ``Cov = S^-1 (sum_v s_v^2 S_v) S^-1``, which is ``sigma^2 S^-1`` when every ``s_v`` is equal.
+   Real corner errors are often shared by neighbouring corners of a board (blur, a bent board,
+   the detector's bias): :func:`within_view_correlation` tests the residuals of grid neighbours
+   against the correlation independent noise would leave, and where it is exceeded
+   (p < :data:`CORRELATION_P`) the views are treated as independent clusters (the
+   cluster-robust sandwich ``Cov = S^-1 (V / (V - 1) sum_v g_v g_v^T) S^-1`` with ``g_v`` the
+   view's gradient over the intrinsics, poses eliminated; of rank at most ``V - 1``, so with
+   fewer views than free intrinsics some combinations of them get no variance).
 3. **The flat valley.** fx, fy, xi and k1 trade off along a nearly flat direction. The
    correlation matrix of the intrinsics, its condition number and its weakest direction show
    it; a profile check steps the intrinsics by the predicted 3 sigma along that direction, refits
@@ -29,13 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-from calibration.bundle_adjustment import bundle_adjust, view_blocks
+from calibration.bundle_adjustment import ViewBlocks, bundle_adjust, view_blocks
 from calibration.corner_set import CornerSet, subset
 from calibration.mei import INTRINSIC_NAMES, MeiCamera, project_points, unproject_points
 from calibration.mei_calibration import MeiFit
 
 #: Bartlett's test of equal per-view noise below this p-value: the per-view noise model is used.
 HOMOGENEITY_P = 0.01
+#: The test of uncorrelated neighbouring residuals below this p-value: the clustered model is used.
+CORRELATION_P = 0.01
 #: A direction of the intrinsics' correlation matrix this much weaker than the strongest (its
 #: condition number) is a flat valley: a pose-compensated trade-off the data barely constrain.
 VALLEY_CONDITION = 1e3
@@ -68,6 +77,28 @@ class NoiseEstimate:
     per_view_dof: np.ndarray
     homogeneity_p: float
     per_view: bool
+
+
+@dataclass
+class CorrelationTest:
+    """Are the residuals of neighbouring corners of a board correlated?
+
+    Attributes
+    ----------
+    correlation : observed correlation of the residual components (u with u, v with v) of
+        grid-neighbour corners, pooled over the views
+    expected : the same expected of independent corner noise (the fit's own, slightly negative,
+        correlation: ``-s_v^2 H_ab`` with ``H`` the hat matrix)
+    z : standardised excess of the observed over the expected (N(0, 1) for independent noise)
+    p : one-sided p-value of ``z``
+    n_pairs : neighbour pairs (times 2 components) tested
+    """
+
+    correlation: float
+    expected: float
+    z: float
+    p: float
+    n_pairs: int
 
 
 @dataclass
@@ -135,6 +166,8 @@ class MeiUncertainty:
     values: np.ndarray
     covariance: np.ndarray
     noise: NoiseEstimate
+    correlation: CorrelationTest
+    model: str
     valley: ValleyCheck
     derived: dict[str, tuple[float, float]]
     projection: ProjectionUncertainty | None
@@ -159,8 +192,11 @@ class MeiUncertainty:
             "noise": {
                 "sigma_px": self.noise.sigma_px,
                 "dof": self.noise.dof,
-                "model": "per_view" if self.noise.per_view else "pooled",
+                "model": self.model,
                 "homogeneity_p": self.noise.homogeneity_p,
+                "neighbour_correlation": self.correlation.correlation,
+                "neighbour_correlation_expected": self.correlation.expected,
+                "correlation_p": self.correlation.p,
                 "per_view_sigma_px": self.noise.per_view_sigma_px.tolist(),
             },
             "parameters": parameters,
@@ -194,6 +230,55 @@ def _schur_parts(blocks) -> tuple[np.ndarray, np.ndarray]:
     """(V, nf, nf) per-view Schur complements ``S_v`` and their sum ``S``."""
     S_v = blocks.U - blocks.W @ np.linalg.solve(blocks.V, blocks.W.transpose(0, 2, 1))
     return S_v, S_v.sum(axis=0)
+
+
+def within_view_correlation(
+    blocks: ViewBlocks,
+    object_points: list[np.ndarray],
+    S_inv: np.ndarray,
+    view_sigma: np.ndarray,
+) -> CorrelationTest:
+    """Test the residuals of grid-neighbour corners for correlation (see :class:`CorrelationTest`).
+
+    Neighbours are the corner pairs of a view whose board points lie at the smallest spacing of
+    that view. For independent noise of sigma ``s_v``, ``E[r_a r_b] = -s_v^2 H_ab`` (``H_ab`` from
+    the local block of ``(J^T J)^-1``: the poses marginalised as in the covariance) and the
+    products of distinct pairs are uncorrelated with variance ``~s_v^4``.
+    """
+    excess = observed = expected = variance = norm = 0.0
+    n_pairs = 0
+    starts = np.flatnonzero(np.r_[True, np.diff(blocks.view_of_point) != 0])
+    for v, start in enumerate(starts):
+        board = np.asarray(object_points[v], dtype=np.float64)[:, :2]
+        distance = np.linalg.norm(board[:, None] - board[None], axis=-1)
+        spacing = distance[distance > 0].min() if np.any(distance > 0) else 0.0
+        i, j = np.nonzero(np.triu(np.abs(distance - spacing) <= 1e-6 * spacing, 1))
+        if i.size == 0:
+            continue
+        V_inv = np.linalg.inv(blocks.V[v])
+        X = S_inv @ blocks.W[v] @ V_inv
+        K = np.block([[S_inv, -X], [-X.T, V_inv + V_inv @ blocks.W[v].T @ X]])
+        J = blocks.jacobian[start : start + len(board)]  # (n_v, 2, nf + 6)
+        r = blocks.residuals[start : start + len(board)]  # (n_v, 2)
+        H = np.einsum("pck,pck->pc", J[i] @ K, J[j])  # (pairs, 2)
+        s2 = float(view_sigma[v]) ** 2
+        products = r[i] * r[j]
+        observed += products.sum()
+        expected -= s2 * H.sum()
+        excess += (products + s2 * H).sum()
+        variance += products.size * s2 * s2
+        norm += products.size * s2
+        n_pairs += products.size
+    if n_pairs == 0 or variance <= 0:
+        return CorrelationTest(float("nan"), float("nan"), float("nan"), float("nan"), 0)
+    z = excess / np.sqrt(variance)
+    return CorrelationTest(
+        correlation=float(observed / norm),
+        expected=float(expected / norm),
+        z=float(z),
+        p=float(scipy.stats.norm.sf(z)),
+        n_pairs=int(n_pairs),
+    )
 
 
 def estimate_noise(sse: np.ndarray, per_view_dof: np.ndarray) -> NoiseEstimate:
@@ -296,7 +381,9 @@ def valley_check(
     scale = np.sqrt(np.diag(covariance))
     correlation = covariance / np.outer(scale, scale)
     eigenvalues, eigenvectors = np.linalg.eigh(correlation)
-    condition = float(eigenvalues[-1] / max(eigenvalues[0], np.finfo(float).tiny))
+    # a clustered covariance from fewer views than parameters is singular: infinite condition
+    singular = eigenvalues[0] <= eigenvalues[-1] * 1e-15
+    condition = float("inf") if singular else float(eigenvalues[-1] / eigenvalues[0])
     weakest = eigenvectors[:, -1]
     weakest = weakest * np.sign(weakest[np.argmax(np.abs(weakest))])
     share = eigenvalues[-1] * weakest**2  # of each parameter's variance (diag(C) = 1)
@@ -426,10 +513,20 @@ def mei_uncertainty(
         ) from None
     leverage = 6.0 + np.einsum("ij,vji->v", S_inv, S_v)
     noise = estimate_noise(blocks.sse, blocks.n_residuals - leverage)
-    if noise.per_view:
+    view_sigma = noise.per_view_sigma_px if noise.per_view else np.full(len(S_v), noise.sigma_px)
+    correlation = within_view_correlation(blocks, object_points, S_inv, view_sigma)
+    if correlation.p < CORRELATION_P and len(S_v) > 1:
+        # errors shared by a board's corners: each view's score is one independent sample
+        model = "clustered"
+        score = blocks.g_a - np.einsum("vij,vj->vi", blocks.W @ np.linalg.inv(blocks.V), blocks.g_b)
+        middle = len(score) / (len(score) - 1.0) * score.T @ score
+        covariance = S_inv @ middle @ S_inv
+    elif noise.per_view:
+        model = "per_view"
         middle = np.einsum("v,vij->ij", noise.per_view_sigma_px**2, S_v)
         covariance = S_inv @ middle @ S_inv
     else:
+        model = "pooled"
         covariance = noise.sigma_px**2 * S_inv
     covariance = (covariance + covariance.T) / 2.0
     names = [n for n, f in zip(INTRINSIC_NAMES, free, strict=True) if f]
@@ -448,6 +545,8 @@ def mei_uncertainty(
         values=camera.vector[free],
         covariance=covariance,
         noise=noise,
+        correlation=correlation,
+        model=model,
         valley=valley,
         derived=derived_quantities(camera, names, covariance),
         projection=projection,

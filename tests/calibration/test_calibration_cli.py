@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from calibration.__main__ import main
+from calibration.corner_set import CornerSet
 from calibration.corners_io import write_corners_json
 from calibration.dsc import outer_corners
 from calibration.methods import board_centres_in_camera
@@ -234,3 +235,28 @@ def test_board_size_parsing(capsys):
             ]
         )
     assert "must look like 6x9" in capsys.readouterr().err
+
+
+def test_reject_outliers_and_cross_check(sim, tmp_path, capsys):
+    missed = [p.copy() for p in sim.corners.image_points]
+    missed[2][5] += (8.0, 5.0)
+    corners = CornerSet(sim.corners.object_points, missed, sim.corners.image_size)
+    path = write_corners_json(corners, tmp_path / "missed.json")
+    out = tmp_path / "calib.json"
+    argv = ["--corners", str(path), "--method", "mei", "--out", str(out), "--holdout-folds", "0"]
+    assert main(argv) == 0
+    flagged_only = json.loads(out.read_text())
+    assert [(d["view"], d["corner"]) for d in flagged_only["outliers"]["flagged"]] == [
+        ("view_2", 5)
+    ]
+    assert flagged_only["outliers"]["rejected"] is None
+    assert main([*argv, "--reject-outliers", "--cross-check", "3"]) == 0
+    data = json.loads(out.read_text())
+    assert [(d["view"], d["corner"]) for d in data["outliers"]["rejected"]] == [("view_2", 5)]
+    assert data["outliers"]["flagged"] == [] and data["rms"] < flagged_only["rms"]
+    assert data["cross_check"]["n_splits"] == 3 and len(data["cross_check"]["cases"]) == 12
+    printed = capsys.readouterr().out
+    assert "1 rejected" in printed and "split-half cross-check" in printed
+    assert "view_2 corner 5" in printed
+    assert main([*argv[:3], "dsc4", *argv[4:], "--cross-check"]) == 2
+    assert "--method mei" in capsys.readouterr().err

@@ -42,15 +42,12 @@ def test_calibrate_stores_the_cross_check_on_the_simulator():
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 17 target not met: measured 90.6 % of 160 cases covered (cx 88 %, cy 82 %); "
-    "the real residuals are correlated within a board, which white per-view noise ignores",
-)
 def test_split_half_differences_are_covered_on_the_real_corners(shared):
     corners = read_corners(shared / "data/omnicalib/omni_calib_data.xml")
     result, _ = calibrate(corners, "mei", holdout_folds=0, cross_check_splits=40)
     check = result["cross_check"]
     assert len(check["cases"]) == 160 and not check["failures"]
-    # target of issue 17: >= 95 % of (split, quantity) cases covered
+    # target of issue 17: >= 95 % of (split, quantity) cases covered. Measured: 98.8 % (gamma
+    # 100 %, cx and cy 97.5 %) with the clustered noise model the data call for; 90.6 % (cx 88 %,
+    # cy 82 %) when the corners' noise is taken as independent (per-view sigma only)
     assert check["coverage"] >= 0.95, check["per_quantity_coverage"]

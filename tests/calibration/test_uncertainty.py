@@ -69,6 +69,30 @@ def test_equal_noise_bartlett_accepts_and_unequal_rejects():
         estimate_noise(np.ones(3), np.zeros(3))
 
 
+def test_independent_noise_leaves_the_expected_neighbour_correlation(exact_sim):
+    corners = _with_noise(exact_sim, [0.3] * 12, seed=5)
+    unc = fit_uncertainty(calibrate_mei(corners), corners, with_projection=False)
+    # the fit's own correlation of neighbours (slightly negative), predicted from the hat matrix
+    assert unc.correlation.expected < 0
+    assert unc.correlation.correlation == pytest.approx(unc.correlation.expected, abs=0.05)
+    assert unc.correlation.p > 0.01 and unc.model == "pooled"
+
+
+def test_errors_shared_by_neighbouring_corners_are_detected(exact_sim):
+    # each board gets a smooth random error field (a bent board) on top of white noise
+    rng = np.random.default_rng(6)
+    image_points = []
+    for obj, img in zip(
+        exact_sim.corners.object_points, exact_sim.corners.image_points, strict=True
+    ):
+        field = rng.normal(scale=0.4, size=(2, 2)) @ np.sin(3.0 * obj[:, :2].T)  # (2, N)
+        image_points.append(img + field.T + rng.normal(scale=0.2, size=img.shape))
+    corners = CornerSet(exact_sim.corners.object_points, image_points, exact_sim.corners.image_size)
+    unc = fit_uncertainty(calibrate_mei(corners), corners, with_projection=False)
+    assert unc.correlation.z > 3 and unc.model == "clustered"
+    assert unc.to_json()["noise"]["model"] == "clustered"
+
+
 def test_covariance_marginalises_the_poses(exact_sim):
     corners = _with_noise(exact_sim, [0.3] * 12, seed=2)
     fit = calibrate_mei(corners)
@@ -155,9 +179,17 @@ def test_real_corners_report_the_flat_valley(shared):
     assert block["parameters"]["fx"]["3sigma"] is None
     assert block["parameters"]["fx"]["status"].startswith("poorly determined (flat valley along")
     assert {"cx", "cy"}.isdisjoint(unc.valley.members)
-    assert block["noise"]["model"] == "per_view"  # views differ: p ~ 1e-39
-    # gamma is determined to ~0.6 %, the principal point to ~2 px
+    # views differ (Bartlett p ~ 1e-39) and neighbouring corners' residuals are correlated
+    # (measured +0.058 against the -0.053 independent noise leaves, z = 5.2)
+    assert unc.noise.per_view and block["noise"]["model"] == "clustered"
+    assert (
+        block["noise"]["neighbour_correlation"]
+        > 0
+        > block["noise"]["neighbour_correlation_expected"]
+    )
+    # measured: gamma to 0.75 % (1.5 px), the principal point to 4.6 / 4.0 px (3 sigma)
     assert block["derived"]["gamma_x"]["3sigma"] < 0.01 * block["derived"]["gamma_x"]["value"]
-    assert block["derived"]["cx"]["3sigma"] < 3.0
+    assert block["derived"]["cx"]["3sigma"] < 6.0
     projection = block["projection_3sigma_px"]
-    assert projection["centre"] < projection["observed_worst"] < 5.0
+    # measured: 4.6 px at the centre, 4.9 px at worst where corners were observed
+    assert projection["centre"] <= projection["observed_worst"] < 6.0
