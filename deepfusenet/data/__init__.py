@@ -16,6 +16,5 @@ __all__, __getattr__ = lazy_exports(
         "load_pair_arrays": "pipeline",
         "AugmentParams": "augment",
         "augment_pair": "augment",
-        "check_data": "check_data",
     },
 )
