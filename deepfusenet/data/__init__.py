@@ -1,6 +1,6 @@
 """The plants18 patch-pair data: discovery and checks, the tf.data pipeline, the paired augmentation."""
 
-from deepfusenet.lazy_exports import lazy_exports
+from preprocessing.lazy_exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(
     __name__,

@@ -2,7 +2,7 @@
 and SAFE-CNN, the fine-tuned stream, the DeepFuseNet fusion model; saving and loading them.
 """
 
-from deepfusenet.lazy_exports import lazy_exports
+from preprocessing.lazy_exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(
     __name__,

@@ -1,6 +1,6 @@
 """The robot runtime: onnxruntime + NumPy + OpenCV, never TensorFlow. ``python -m deepfusenet.runtime``."""
 
-from deepfusenet.lazy_exports import lazy_exports
+from preprocessing.lazy_exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(
     __name__,

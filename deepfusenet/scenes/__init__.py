@@ -2,7 +2,7 @@
 comparison against the indices and TRF, the CWFID experiment.
 """
 
-from deepfusenet.lazy_exports import lazy_exports
+from preprocessing.lazy_exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(
     __name__,

@@ -2,7 +2,7 @@
 folder and its run.json contract, feature caches, evaluation and plots.
 """
 
-from deepfusenet.lazy_exports import lazy_exports
+from preprocessing.lazy_exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(
     __name__,

@@ -4,12 +4,13 @@ import importlib
 
 import pytest
 
-PACKAGES = ["models", "data", "training", "export", "runtime", "scenes"]
+PACKAGES = [f"deepfusenet.{name}" for name in ("models", "data", "training", "export", "runtime", "scenes")]
+PACKAGES += ["calibration"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)
 def test_every_public_name_resolves(package):
-    module = importlib.import_module(f"deepfusenet.{package}")
+    module = importlib.import_module(package)
     assert module.__all__, package
     for name in module.__all__:
         value = getattr(module, name)
