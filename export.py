@@ -4,6 +4,7 @@
     python export.py --model RUN/deepfusenet.keras --out deepfusenet.onnx --quantize int8
     python export.py --model RUN/safe_cnn.keras --out safe_cnn.onnx
     python export.py --model RUN/finetune_visual.keras --out visual.onnx
+    python export.py --model RUN/segmenter.keras --out segmenter.onnx --quantize int8
 
 The work is :func:`deepfusenet.export.exporter.run_export`; this file parses the command line.
 The float32 export is always made; ``--quantize int8`` and ``--fp16`` add ``<out>.int8.onnx`` /
@@ -15,6 +16,12 @@ staged as temp files and renamed into place only when every check passed) when f
 from Keras by more than ``--tolerance`` or a copy agrees on fewer than ``--min-agreement`` of the
 pairs (or fp16 is not faster). The ONNX files carry their metadata (``deepfusenet.runtime.onnx_metadata``),
 which the runtime (``python -m deepfusenet.runtime``) reads.
+
+The dense segmenter (``segmenter.keras``, :mod:`deepfusenet.export.segmenter_export`) is exported
+with dynamic batch, height and width and checked on full frames (the run's test scenes);
+``--quantize int8`` is calibrated on training crops and kept only if >= 99.5 % of the test pixels
+keep their label and the pooled IoU drops by <= 0.5 points. Its run.json must hold the
+``segment_threshold`` chosen on validation (stored in the metadata).
 
 Exit status: 0 exported; 1 verification refused the export; 2 bad input (missing or non-Keras
 model, wrong inputs, tf2onnx failure, unwritable output).
@@ -55,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     verify.add_argument("--verify-pairs", type=int, default=exporter.DEFAULT_VERIFY_PAIRS)
     verify.add_argument("--data", type=Path, help="dataset root (default: run.json 'data')")
     verify.add_argument("--seed", type=int, default=0, help="seed of generated pairs")
+    verify.add_argument(
+        "--split",
+        help="segmenter: the run's scenes per split, train:...,val:...,test:... "
+        "(default: run.json 'split')",
+    )
     reduced = parser.add_argument_group("reduced precision")
     reduced.add_argument("--quantize", choices=["int8"], help="also write <out>.int8.onnx")
     reduced.add_argument("--fp16", action="store_true", help="also write <out>.fp16.onnx")
@@ -88,6 +100,7 @@ def options_from_args(args: argparse.Namespace) -> ExportOptions:
         min_agreement=args.min_agreement,
         calibration_pairs=args.calibration_pairs,
         speed_batch=args.speed_batch,
+        split=args.split,
     )
 
 

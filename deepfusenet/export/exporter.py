@@ -61,6 +61,9 @@ class ExportOptions:
     min_agreement : smallest top-1 agreement with float32 a reduced-precision copy needs, in [0, 1]
     calibration_pairs : train pairs int8 is calibrated on
     speed_batch : batch size of the fp16 speed check
+    split : the run's scenes per split (``train:...,val:...,test:...``) for a segmenter: its
+        test scenes are the parity frames, its training scenes the int8 calibration crops
+        (default: run.json ``split`` when it has one)
     """
 
     model: Path
@@ -77,6 +80,7 @@ class ExportOptions:
     min_agreement: float = DEFAULT_MIN_AGREEMENT
     calibration_pairs: int = DEFAULT_CALIBRATION_PAIRS
     speed_batch: int = DEFAULT_SPEED_BATCH
+    split: str | None = None
 
 
 @dataclass
@@ -116,11 +120,16 @@ def load_keras_model(path: Path):
         raise ValueError(f"model file {path} could not be loaded by Keras: {error}") from error
 
 
-def resolve_kind(requested: str | None, model_path: Path, names: Sequence[str]) -> str:
-    """The model kind: ``--kind``, else the file name, else the inputs it has."""
+def resolve_kind(
+    requested: str | None, model_path: Path, names: Sequence[str], any_size: bool = False
+) -> str:
+    """The model kind: ``--kind``, else the file name, else the inputs it has (``any_size``:
+    inputs of any frame size, a segmenter's)."""
     kind = requested or onnx_export.model_kind_from_filename(model_path.name)
     if kind:
         return kind
+    if sorted(names) == sorted(onnx_export.TWO_STREAM_INPUTS) and any_size:
+        return onnx_metadata.SEGMENTER_KIND
     if sorted(names) == sorted(onnx_export.TWO_STREAM_INPUTS):
         return "deepfusenet"
     if list(names) in (["visual"], ["thermal"]):
@@ -364,7 +373,14 @@ def run_export(options: ExportOptions) -> list[Path]:
         raise ValueError("--verify-pairs and --calibration-pairs must be >= 1")
     model = load_keras_model(options.model)
     run, run_path = load_run(options.model, options.run_json)
-    kind = resolve_kind(options.kind, options.model, onnx_export.input_names(model))
+    any_size = all(tensor.shape[1] is None for tensor in model.inputs)
+    kind = resolve_kind(options.kind, options.model, onnx_export.input_names(model), any_size)
+    staged: list[Staged] = []
+    if kind == onnx_metadata.SEGMENTER_KIND:
+        from deepfusenet.export.segmenter_export import export_segmenter
+
+        staged = export_segmenter(model, run, run_path, options)
+        return _keep(staged, outputs)
     names = onnx_export.EXPECTED_INPUTS[kind]
     image_size = onnx_export.check_inputs(model, names, str(options.model))
     info = info_from_run(
@@ -379,13 +395,21 @@ def run_export(options: ExportOptions) -> list[Path]:
         opset=str(options.opset),
     )
     samples = collect_samples(dataset_root(run, run_path, options.data), options, image_size, names)
-    staged: list[Staged] = []
     try:
         staged.append(export_onnx_fp32(model, info, samples, options.out, options))
         if options.quantize == "int8":
             staged.append(export_onnx_int8(staged[0], info, samples, options))
         if options.fp16:
             staged.append(export_onnx_fp16(staged[0], info, samples, options))
+    except BaseException:
+        _keep([], outputs)
+        raise
+    return _keep(staged, outputs)
+
+
+def _keep(staged: Sequence[Staged], outputs: Sequence[Path]) -> list[Path]:
+    """Rename the staged files into place, then remove every temp file left."""
+    try:
         for item in staged:
             os.replace(item.temp, item.final)
     finally:

@@ -33,6 +33,7 @@ EXPECTED_INPUTS = {
     "safe_cnn": TWO_STREAM_INPUTS,
     "finetune_visual": ("visual",),
     "finetune_thermal": ("thermal",),
+    "segmenter": TWO_STREAM_INPUTS,  # any frame size: deepfusenet.export.segmenter_export
 }
 
 

@@ -9,8 +9,9 @@ place that needs both: the robot runtime never reads ``run.json`` (it reads the 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
-from deepfusenet.runtime.onnx_metadata import ModelInfo
+from deepfusenet.runtime.onnx_metadata import SEGMENTER_KIND, ModelInfo
 from deepfusenet.training.run_info import RUN_FILE, RunInfo
 from preprocessing.image_io import THERMAL_NORMALISATION
 
@@ -24,6 +25,7 @@ def info_from_run(
     image_size: int,
     versions: Mapping[str, str] | None = None,
     source: str = RUN_FILE,
+    dense: Mapping[str, Any] | None = None,
     **extra: str,
 ) -> ModelInfo:
     """Build a :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo` from a training run.
@@ -37,6 +39,8 @@ def info_from_run(
     image_size : the exported model's input side, pixels; must equal ``run.image_size``
     versions : library versions (``deepfusenet.export.onnx_export.library_versions``)
     source : name used in error messages (the ``run.json`` path)
+    dense : a segmenter's fields of ModelInfo (``dense_output``, ``threshold``, ...;
+        :func:`segmenter_info_from_run`), else None
     **extra : more string facts to keep (e.g. ``source_model="deepfusenet.keras"``); the run's
         backbone, training precision and data fingerprint are kept too.
 
@@ -73,4 +77,79 @@ def info_from_run(
         versions=dict(versions or {}),
         extra={key: str(value) for key, value in facts.items() if value is not None},
         label_region=run.label_region,
+        **dict(dense or {}),
+    )
+
+
+def segmenter_info_from_run(
+    run: RunInfo,
+    *,
+    channels: int,
+    output: str,
+    versions: Mapping[str, str] | None = None,
+    source: str = RUN_FILE,
+    **extra: str,
+) -> ModelInfo:
+    """The :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo` of a dense segmenter's export.
+
+    Parameters
+    ----------
+    run : the run's ``run.json``; it must hold ``segment_threshold`` (the operating threshold
+        the segment stage chose on the validation scenes); ``modality_dropout`` (the training
+        probability) is recorded when present
+    channels : the output's channels: 1 (sigmoid vegetation probability) or ``len(run.classes)``
+        (softmax over the classes)
+    output : the ONNX output name (``vegetation`` or ``classes``)
+    versions, source, **extra : as :func:`info_from_run`
+
+    Returns
+    -------
+    ModelInfo
+        ``model_kind`` ``segmenter``, inputs ``visual`` and ``thermal`` of any size,
+        ``image_size`` the run's training crop, ``dense_output``, ``threshold``,
+        ``missing_stream_pixel`` (:func:`deepfusenet.data.modality_dropout.missing_stream_frame`:
+        the pixel modality dropout wrote, stored as numbers so the runtime needs no TensorFlow)
+        and ``modality_dropout``.
+
+    Raises
+    ------
+    ValueError
+        ``segment_threshold`` or ``weights`` missing, or an output whose channels match neither
+        a binary mask nor the run's classes.
+    """
+    from deepfusenet.data.modality_dropout import missing_stream_frame
+
+    threshold = getattr(run, "segment_threshold", None)
+    if threshold is None:
+        raise ValueError(
+            f"{source} has no 'segment_threshold': the segmenter's operating threshold is chosen "
+            "on the validation scenes by the segment stage of `python train.py`, which writes it "
+            "into run.json; export the segmenter of such a run"
+        )
+    if int(channels) == 1:
+        dense_output = "vegetation_probability"
+    elif int(channels) == len(run.classes):
+        dense_output = "class_probabilities"
+    else:
+        raise ValueError(
+            f"the segmenter has {channels} output channels but {source} lists "
+            f"{len(run.classes)} classes {list(run.classes)}; expected 1 (binary) or one per class"
+        )
+    dropout = getattr(run, "modality_dropout", None)
+    dense = {
+        "dense_output": dense_output,
+        "threshold": float(threshold),
+        "missing_stream_pixel": tuple(float(v) for v in missing_stream_frame(1, 1)[0, 0]),
+        "modality_dropout": None if dropout is None else float(dropout),
+    }
+    return info_from_run(
+        run,
+        model_kind=SEGMENTER_KIND,
+        inputs=("visual", "thermal"),
+        output=output,
+        image_size=run.image_size,
+        versions=versions,
+        source=source,
+        dense=dense,
+        **extra,
     )

@@ -89,10 +89,13 @@ class PadToMultiple(layers.Layer):
         if self.multiple == 1:
             return inputs
         shape = ops.shape(inputs)
-        pad_height = (-shape[1]) % self.multiple
-        pad_width = (-shape[2]) % self.multiple
-        zero = pad_height * 0
-        return ops.pad(inputs, [[zero, zero], [zero, pad_height], [zero, pad_width], [zero, zero]])
+        # non-negative operands only: ONNX's Mod (from tf2onnx) and floor-mod differ on (-H) % m
+        pad_height = (self.multiple - shape[1] % self.multiple) % self.multiple
+        pad_width = (self.multiple - shape[2] % self.multiple) % self.multiple
+        # literal zeros, not tensors: TensorFlow's shape inference then keeps the static channel
+        # count, without which the next Conv2D takes its XLA grouped-conv path (slow, and an op
+        # tf2onnx cannot export)
+        return ops.pad(inputs, [[0, 0], [0, pad_height], [0, pad_width], [0, 0]])
 
     def compute_output_shape(self, input_shape):
         def padded(size):

@@ -23,6 +23,11 @@ INPUT_LAYOUT = "NHWC"
 PIXEL_RANGE = "raw float32 pixels 0-255 (scaling and normalisation are inside the graph)"
 CHANNEL_ORDER = {"visual": "RGB", "thermal": "normalised thermal grey repeated on 3 channels"}
 PRECISIONS = ("fp32", "int8-qdq", "fp16")
+#: ``model_kind`` of the dense segmenter: one pass per frame, a per-pixel output (the runtime's
+#: dense path, :mod:`deepfusenet.runtime.dense_inference`).
+SEGMENTER_KIND = "segmenter"
+#: ``dense_output`` values: what the segmenter's output holds per pixel.
+DENSE_OUTPUTS = ("vegetation_probability", "class_probabilities")
 
 _REQUIRED = (
     "format_version",
@@ -41,6 +46,7 @@ _REQUIRED = (
 )
 _LISTS = ("classes", "vegetation_classes", "inputs")
 _JSON_OBJECTS = ("channel_order", "versions", "extra")
+_OPTIONAL_FLOATS = ("threshold", "modality_dropout")
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,16 @@ class ModelInfo:
         pixels of the training window (``patches.json`` -> ``run.json`` ``label_region``); the
         windowed inference pools each window's answer over that centre. None (key
         ``deepfusenet.label_region`` absent): the whole window
+    dense_output : segmenters only (``model_kind`` ``segmenter``): ``vegetation_probability``
+        (output ``(batch, H, W, 1)`` sigmoid) or ``class_probabilities`` (``(batch, H, W,
+        len(classes))`` softmax); ``inputs`` are then ``(batch, H, W, 3)`` of any H, W and
+        ``image_size`` is the side of the training crops. None for window classifiers
+    threshold : the operating threshold on the vegetation probability chosen on the validation
+        scenes (run.json ``segment_threshold``); None: not recorded (the runtime's default)
+    missing_stream_pixel : the raw RGB pixel (0-255) a stream that is down is filled with, as
+        modality dropout did in training (the ImageNet mean RGB); None: not recorded
+    modality_dropout : the chance in [0, 1] that a training sample lost one stream (0: trained
+        without modality dropout); None: not known
     """
 
     model_kind: str
@@ -83,6 +99,10 @@ class ModelInfo:
     versions: Mapping[str, str] = field(default_factory=dict)
     extra: Mapping[str, str] = field(default_factory=dict)
     label_region: int | None = None
+    dense_output: str | None = None
+    threshold: float | None = None
+    missing_stream_pixel: tuple[float, ...] | None = None
+    modality_dropout: float | None = None
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -111,6 +131,27 @@ class ModelInfo:
             )
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision {self.precision!r} is not one of {PRECISIONS}")
+        if self.dense_output is not None and self.dense_output not in DENSE_OUTPUTS:
+            raise ValueError(f"dense_output {self.dense_output!r} is not one of {DENSE_OUTPUTS}")
+        if (self.model_kind == SEGMENTER_KIND) != (self.dense_output is not None):
+            raise ValueError(
+                f"model_kind {self.model_kind!r} with dense_output {self.dense_output!r}: a "
+                f"{SEGMENTER_KIND!r} model needs a dense_output and only it has one; re-export "
+                "the model with this kit's export.py"
+            )
+        for name in _OPTIONAL_FLOATS:
+            value = getattr(self, name)
+            if value is not None and not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1] or be absent, got {value}")
+        if self.missing_stream_pixel is not None and len(self.missing_stream_pixel) != 3:
+            raise ValueError(
+                f"missing_stream_pixel must be 3 RGB values, got {self.missing_stream_pixel}"
+            )
+
+    @property
+    def is_dense(self) -> bool:
+        """True for a per-pixel segmenter (one pass per frame), False for a window classifier."""
+        return self.dense_output is not None
 
     @property
     def vegetation_indices(self) -> list[int]:
@@ -138,6 +179,13 @@ class ModelInfo:
         }
         if self.label_region is not None:
             values["label_region"] = str(int(self.label_region))
+        if self.dense_output is not None:
+            values["dense_output"] = self.dense_output
+        for name in _OPTIONAL_FLOATS:
+            if getattr(self, name) is not None:
+                values[name] = repr(float(getattr(self, name)))
+        if self.missing_stream_pixel is not None:
+            values["missing_stream_pixel"] = [float(v) for v in self.missing_stream_pixel]
         return {
             PREFIX + key: value if isinstance(value, str) else json.dumps(value)
             for key, value in values.items()
@@ -174,6 +222,14 @@ class ModelInfo:
             parsed["image_size"] = int(ours["image_size"])
             if "label_region" in ours:
                 parsed["label_region"] = int(ours["label_region"])
+            for key in _OPTIONAL_FLOATS:
+                if key in ours:
+                    parsed[key] = float(ours[key])
+            if "missing_stream_pixel" in ours:
+                pixel = json.loads(ours["missing_stream_pixel"])
+                parsed["missing_stream_pixel"] = tuple(float(value) for value in pixel)
+            if "dense_output" in ours:
+                parsed["dense_output"] = ours["dense_output"]
         except (json.JSONDecodeError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: malformed DeepFuseNet metadata ({error})") from None
         scalars = ("model_kind", "output", "input_layout", "pixel_range")

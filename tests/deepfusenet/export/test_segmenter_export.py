@@ -1,0 +1,156 @@
+"""Segmenter export: dynamic frame size with parity on full frames, metadata, int8 pixel criteria."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from deepfusenet.export import exporter, segmenter_export
+from deepfusenet.export.exporter import ExportOptions, VerificationError
+from deepfusenet.export.segmenter_export import MAX_IOU_DROP, int8_decision
+from deepfusenet.runtime.onnx_metadata import read_metadata
+from deepfusenet.training.run_info import RunInfo
+
+RUN = {
+    "classes": ["soil", "vegetation"],
+    "vegetation_classes": ["vegetation"],
+    "image_size": 32,
+    "weights": "none",
+    "backbone": "vgg16",
+}
+
+
+@dataclass(frozen=True)
+class SegmentRunInfo(RunInfo):
+    """run.json with the segment stage's keys (the ``seg-train`` helper adds them to RunInfo)."""
+
+    segment_threshold: float | None = None
+    modality_dropout: float | None = None
+
+
+@pytest.fixture(scope="module")
+def tiny_segmenter(tmp_path_factory):
+    from deepfusenet.models.model_io import save_model
+    from deepfusenet.models.segmenter import build_segmenter
+
+    folder = tmp_path_factory.mktemp("run")
+    model = build_segmenter(weights="none", encoder_blocks=2, decoder_widths=(4, 8))
+    return save_model(model, folder / "segmenter.keras")
+
+
+def _run_json(folder, **extra):
+    (folder / "run.json").write_text(json.dumps({**RUN, **extra}))
+
+
+def test_export_has_dynamic_frames_parity_at_two_sizes_and_metadata(
+    tiny_segmenter, tmp_path, monkeypatch, capsys
+):
+    import onnx
+    import onnxruntime
+
+    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
+    _run_json(tiny_segmenter.parent, segment_threshold=0.35, modality_dropout=0.2)
+    out = tmp_path / "segmenter.onnx"
+    written = exporter.run_export(ExportOptions(model=tiny_segmenter, out=out))
+    assert written == [out]
+    printed = capsys.readouterr().out
+    assert "83x61, 130x75" in printed  # the two generated frame sizes
+    diff = float(printed.split("max |diff| ")[1].split()[0])
+    assert diff <= 1e-4
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    graph = onnx.load(str(out)).graph
+    for value in [*graph.input, *graph.output]:
+        names = [d.dim_param for d in value.type.tensor_type.shape.dim[:3]]
+        assert names == ["batch", "height", "width"]
+    frame = np.full((2, 37, 45, 3), 100.0, np.float32)
+    (probability,) = session.run(None, {"visual": frame, "thermal": frame})
+    assert probability.shape == (2, 37, 45, 1)
+    info = read_metadata(out)
+    assert (info.model_kind, info.dense_output, info.threshold) == (
+        "segmenter",
+        "vegetation_probability",
+        0.35,
+    )
+    assert info.modality_dropout == 0.2 and info.is_dense
+    assert info.missing_stream_pixel == pytest.approx((123.68, 116.779, 103.939))
+
+
+def test_export_refuses_a_run_without_a_threshold(tiny_segmenter, tmp_path, monkeypatch):
+    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
+    _run_json(tiny_segmenter.parent)
+    out = tmp_path / "segmenter.onnx"
+    with pytest.raises(ValueError, match="no 'segment_threshold'.*segment stage"):
+        exporter.run_export(ExportOptions(model=tiny_segmenter, out=out))
+    assert not list(tmp_path.iterdir())
+
+
+def test_int8_without_the_runs_scenes_is_refused_and_nothing_kept(
+    tiny_segmenter, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
+    _run_json(tiny_segmenter.parent, segment_threshold=0.5)
+    out = tmp_path / "segmenter.onnx"
+    with pytest.raises(VerificationError, match="int8 needs training crops"):
+        exporter.run_export(ExportOptions(model=tiny_segmenter, out=out, quantize="int8"))
+    assert not list(tmp_path.iterdir())
+
+
+def test_parity_beyond_tolerance_keeps_nothing(tiny_segmenter, tmp_path, monkeypatch):
+    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
+    _run_json(tiny_segmenter.parent, segment_threshold=0.5)
+    out = tmp_path / "segmenter.onnx"
+    with pytest.raises(VerificationError, match="differs from Keras"):
+        exporter.run_export(ExportOptions(model=tiny_segmenter, out=out, tolerance=-1.0))
+    assert not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------- int8 accept / refuse logic
+def _frames(values):
+    return [np.asarray(values, np.float32).reshape(10, 100)]
+
+
+def test_int8_is_kept_when_labels_and_iou_hold():
+    fp32 = _frames(np.linspace(0, 1, 1000))
+    truth = [fp32[0] > 0.5]
+    int8 = [fp32[0] + 0.001]  # moves 1 pixel of 1000 across 0.5: 99.9 % keep their label
+    decision = int8_decision(fp32, int8, truth, 0.5)
+    assert decision.accepted and decision.label_agreement == pytest.approx(0.999)
+    assert decision.iou_fp32 == 1.0 and decision.iou_drop_points < 100 * MAX_IOU_DROP
+    assert "99.900% of 1000 test pixels keep their label" in decision.describe()
+
+
+def test_int8_is_refused_below_the_label_agreement():
+    fp32 = _frames(np.linspace(0, 1, 1000))
+    int8 = [fp32[0] + 0.006]  # 6 pixels flip: 99.4 % < 99.5 %
+    decision = int8_decision(fp32, int8, [fp32[0] > 0.5], 0.5)
+    assert not decision.accepted and "label agreement 99.400%" in decision.reason
+
+
+def test_int8_is_refused_when_iou_drops_more_than_half_a_point():
+    fp32 = _frames(np.linspace(0, 1, 1000))
+    truth = [fp32[0] > 0.99]  # 10 vegetation pixels: one lost pixel costs 10 points
+    int8 = [fp32[0] - 0.003]  # 3 of them fall below the threshold: 99.7 % keep their label
+    decision = int8_decision(fp32, int8, truth, 0.99)
+    assert decision.label_agreement == pytest.approx(0.997)
+    assert decision.iou_drop_points == pytest.approx(30.0)
+    assert not decision.accepted and "IoU drop 30.00 > 0.5 points" in decision.reason
+
+
+def test_int8_without_masks_is_refused_and_shapes_are_checked():
+    fp32 = _frames(np.linspace(0, 1, 1000))
+    assert not int8_decision(fp32, fp32, None, 0.5).accepted
+    with pytest.raises(ValueError, match="shapes differ"):
+        int8_decision(fp32, [np.zeros((3, 3))], None, 0.5)
+    with pytest.raises(ValueError, match="same non-empty"):
+        int8_decision([], [], None, 0.5)
+
+
+def test_generated_frames_are_two_sizes_not_multiples_of_the_stride(tmp_path):
+    options = ExportOptions(model=tmp_path / "m.keras", out=tmp_path / "m.onnx")
+    samples = segmenter_export.collect_segment_samples(None, None, options, crop=32)
+    shapes = {frame["visual"].shape[1:3] for frame in samples.frames}
+    assert len(shapes) == 2 and all(h % 2 or w % 2 for h, w in shapes)
+    assert samples.calibration is None and samples.truths is None
