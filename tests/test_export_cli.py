@@ -261,3 +261,21 @@ def test_export_runs_as_a_script(run_folder, tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert "fp32 ONNX vs Keras" in result.stdout and out.is_file()
+
+
+def test_segmenter_loads_in_a_fresh_process_and_a_run_without_threshold_is_refused(tmp_path):
+    from deepfusenet.models.segmenter import build_segmenter
+
+    model = build_segmenter(weights="none", encoder_blocks=1, decoder_widths=(4,))
+    save_model(model, tmp_path / "segmenter.keras")
+    run = {"classes": CLASSES, "vegetation_classes": ["vegetation"], "image_size": 32}
+    (tmp_path / "run.json").write_text(json.dumps({**run, "weights": "none"}))
+    out = tmp_path / "segmenter.onnx"
+    result = subprocess.run(  # a fresh process: export.py itself registers the custom layers
+        [sys.executable, "export.py", "--model", str(tmp_path / "segmenter.keras"), "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2, result.stderr
+    assert "has no 'segment_threshold'" in result.stderr and not out.exists()

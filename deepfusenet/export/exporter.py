@@ -112,7 +112,7 @@ def load_keras_model(path: Path):
             f"model file {path} is not a Keras 3 .keras archive (got suffix {path.suffix!r}); "
             "export.py takes the .keras models train.py writes into its run folder"
         )
-    from deepfusenet.models import model_io
+    from deepfusenet.models import model_io, segmenter  # noqa: F401 (registers its layers)
 
     try:
         return model_io.load_model(path, compile=False)
