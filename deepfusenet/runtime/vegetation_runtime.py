@@ -20,7 +20,12 @@ CLI::
         [--calib calib.json | --donut-centre CX,CY --r-inner R --r-outer R | --geometry geometry.json] \\
         [--window PX --stride PX --label-region PX --threshold P]
 
-``V`` / ``T`` are two files or two folders (frames paired by file stem). ``DIR`` receives
+``V`` / ``T`` are two files or two folders (frames paired by file stem).
+
+A segmenter export (metadata ``model_kind`` ``segmenter``) takes the dense path instead of the
+windows (:mod:`deepfusenet.runtime.dense_inference`): one pass per frame or panorama,
+``--scale s`` to run at a lower resolution, ``--thermal`` optional (the missing stream is fed the
+fill pixel of its training, and the outputs say so), the threshold from the metadata. ``DIR`` receives
 ``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``.
 """
 
@@ -38,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deepfusenet.runtime import windowed_inference
+from deepfusenet.runtime import dense_inference, windowed_inference
 from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
@@ -119,13 +124,16 @@ class VegetationRuntime:
         *,
         threads: int | None = None,
         batch_size: int = DEFAULT_BATCH_SIZE,
+        session=None,
     ) -> None:
         path = Path(model_path)
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        self.session = load_session(path, threads=threads)
+        self.session = session if session is not None else load_session(path, threads=threads)
         props = self.session.get_modelmeta().custom_metadata_map
         self.info: ModelInfo = ModelInfo.from_props(props, source=str(path))
+        if self.info.is_dense:
+            raise ValueError(f"{path} is a segmenter: open it with open_runtime (dense path)")
         graph_inputs = [value.name for value in self.session.get_inputs()]
         if graph_inputs != list(self.info.inputs):
             raise ValueError(
@@ -139,6 +147,11 @@ class VegetationRuntime:
     def image_size(self) -> int:
         """The model's input side ``S`` in pixels."""
         return self.info.image_size
+
+    def window_count(self, shape: Sequence[int], window=None, stride=None) -> int:
+        """Windows :meth:`probability_map` classifies on a frame of ``shape`` (H, W)."""
+        size, step = windowed_inference.resolve_windows(self.image_size, window, stride)
+        return len(windowed_inference.frame_window_origins(tuple(shape), size, step))
 
     def predict_pair(
         self, visual_rgb: np.ndarray | None = None, thermal: np.ndarray | None = None
@@ -243,8 +256,33 @@ class VegetationRuntime:
         return probability > threshold
 
 
-def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
-    """``(name, visual file, thermal file)``: two files, or two folders paired by file stem.
+def open_runtime(
+    model_path: str | Path,
+    *,
+    threads: int | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    scale: float = 1.0,
+):
+    """The runtime an export's metadata asks for: :class:`~deepfusenet.runtime.dense_inference.
+    DenseRuntime` for a segmenter, :class:`VegetationRuntime` (windows) for a classifier.
+
+    Raises
+    ------
+    ValueError
+        As either class; ``scale`` other than 1 for a window classifier.
+    """
+    session = load_session(model_path, threads=threads)
+    props = session.get_modelmeta().custom_metadata_map
+    if ModelInfo.from_props(props, source=str(model_path)).is_dense:
+        return dense_inference.DenseRuntime(model_path, scale=scale, session=session)
+    if scale != 1.0:
+        raise ValueError("--scale is for segmenter exports; a window classifier uses --window")
+    return VegetationRuntime(model_path, batch_size=batch_size, session=session)
+
+
+def frame_pairs(visual: Path, thermal: Path | None) -> list[tuple[str, Path, Path | None]]:
+    """``(name, visual file, thermal file)``: two files, or two folders paired by file stem;
+    ``thermal`` None: the visual frames alone (thermal file None, the camera is down).
 
     Raises
     ------
@@ -253,6 +291,8 @@ def frame_pairs(visual: Path, thermal: Path) -> list[tuple[str, Path, Path]]:
         (:func:`preprocessing.scene_io.pair_scene_folders`: no images, two frames of one stem,
         frames without a partner; every problem is named).
     """
+    if thermal is None:
+        return dense_inference.visual_frames(visual)
     for path in (visual, thermal):
         if not path.exists():
             raise ValueError(f"{path} does not exist")
@@ -277,6 +317,7 @@ class FrameTiming:
     write_s: float
     total_s: float
     vegetation_fraction: float
+    missing_stream: str = ""
 
 
 class Unwrapper:
@@ -291,7 +332,7 @@ class Unwrapper:
         self.out_shape = tuple(int(v) for v in out_shape)
         self._maps: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
-    def __call__(self, name: str, visual: np.ndarray, thermal: np.ndarray):
+    def __call__(self, name: str, visual: np.ndarray, thermal: np.ndarray | None):
         geometry = self.geometry
         if self.per_frame:
             if name not in geometry:
@@ -303,7 +344,8 @@ class Unwrapper:
                 geometry["center"], geometry["r_inner"], geometry["r_outer"], self.out_shape
             )
         maps = self._maps[key]
-        return self._omni.unwrap(visual, maps), self._omni.unwrap(thermal, maps)
+        unwrapped = None if thermal is None else self._omni.unwrap(thermal, maps)
+        return self._omni.unwrap(visual, maps), unwrapped
 
 
 def process_frames(
@@ -323,7 +365,8 @@ def process_frames(
     timings = []
     for name, visual_path, thermal_path in pairs:
         start = time.perf_counter()
-        visual, thermal = read_visual(visual_path), read_thermal(thermal_path)
+        visual = read_visual(visual_path)
+        thermal = None if thermal_path is None else read_thermal(thermal_path)
         read_done = time.perf_counter()
         if unwrapper is not None:
             visual, thermal = unwrapper(name, visual, thermal)
@@ -336,24 +379,25 @@ def process_frames(
         write_png(out_dir / f"{name}_mask.png", mask.astype(np.uint8) * 255)
         write_png(out_dir / f"{name}_overlay.png", overlay(visual, mask))
         end = time.perf_counter()
-        size, step = windowed_inference.resolve_windows(runtime.image_size, window, stride)
         timing = FrameTiming(
             name=name,
-            windows=len(windowed_inference.frame_window_origins(mask.shape, size, step)),
+            windows=runtime.window_count(mask.shape, window, stride),
             read_s=read_done - start,
             unwrap_s=unwrap_done - read_done,
             infer_s=infer_done - unwrap_done,
             write_s=end - infer_done,
             total_s=end - start,
             vegetation_fraction=float(mask.mean()),
+            missing_stream="thermal" if thermal is None else "",
         )
         timings.append(timing)
         if echo:
             print(
-                f"{name}: {timing.windows} windows, vegetation {timing.vegetation_fraction:.1%}; "
+                f"{name}: {timing.windows} {'pass' if runtime.info.is_dense else 'windows'}, vegetation {timing.vegetation_fraction:.1%}; "
                 f"read {timing.read_s * 1e3:.0f} ms, unwrap {timing.unwrap_s * 1e3:.0f} ms, "
                 f"windows+inference {timing.infer_s * 1e3:.0f} ms, write "
                 f"{timing.write_s * 1e3:.0f} ms, total {timing.total_s * 1e3:.0f} ms"
+                + (" (thermal missing: fed the training fill pixel)" if thermal is None else "")
             )
     write_timings(out_dir, timings, runtime)
     return timings
@@ -370,6 +414,8 @@ def write_timings(
         "frames": len(timings),
         "mean_total_s": total / len(timings) if timings else None,
         "frames_per_s": len(timings) / total if total > 0 else None,
+        "frames_missing_thermal": sum(t.missing_stream == "thermal" for t in timings),
+        "scale": getattr(runtime, "scale", 1.0),
         "note": "the first frame includes onnxruntime's warm-up",
     }
     document = {"summary": summary, "frames": [asdict(t) for t in timings]}
@@ -409,7 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     io_group = parser.add_argument_group("input and output")
     io_group.add_argument("--model", required=True, type=Path, help=".onnx file from export.py")
     io_group.add_argument("--visual", required=True, type=Path, help="visual frame or folder")
-    io_group.add_argument("--thermal", required=True, type=Path, help="thermal frame or folder")
+    io_group.add_argument(
+        "--thermal", type=Path, help="thermal frame or folder (segmenter: optional, camera down)"
+    )
     io_group.add_argument("--out", required=True, type=Path, help="folder for masks and timings")
     omni_group = parser.add_argument_group("O-D donut frames (unwrap both streams first)")
     source = omni_group.add_mutually_exclusive_group()
@@ -436,7 +484,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="pool over each window's central N x N pixels (default: the model's label region "
         "from its metadata, else the whole window)",
     )
-    window_group.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD)
+    window_group.add_argument(
+        "--threshold", type=float, help="default: the model's (metadata), else 0.5"
+    )
+    window_group.add_argument(
+        "--scale", type=float, default=1.0, help="segmenter: run at this fraction of the resolution"
+    )
     window_group.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
     window_group.add_argument("--threads", type=int, help="onnxruntime threads (default: all)")
     return parser
@@ -474,7 +527,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point; returns the exit status (0 ok, 2 bad input)."""
     args = build_parser().parse_args(argv)
     try:
-        runtime = VegetationRuntime(args.model, threads=args.threads, batch_size=args.batch_size)
+        runtime = open_runtime(
+            args.model, threads=args.threads, batch_size=args.batch_size, scale=args.scale
+        )
+        if args.thermal is None and not runtime.info.is_dense:
+            raise ValueError("--thermal is required: only a segmenter runs with a camera down")
+        threshold = args.threshold
+        if threshold is None:
+            threshold = getattr(runtime, "threshold", DEFAULT_THRESHOLD)
         pairs = frame_pairs(args.visual, args.thermal)
         timings = process_frames(
             runtime,
@@ -484,7 +544,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             window=args.window,
             stride=args.stride,
             label_region=args.label_region,
-            threshold=args.threshold,
+            threshold=threshold,
         )
     except ValueError as error:
         print(f"deepfusenet.runtime.vegetation_runtime: error: {error}", file=sys.stderr)
