@@ -272,7 +272,14 @@ def test_segmenter_loads_in_a_fresh_process_and_a_run_without_threshold_is_refus
     (tmp_path / "run.json").write_text(json.dumps({**run, "weights": "none"}))
     out = tmp_path / "segmenter.onnx"
     result = subprocess.run(  # a fresh process: export.py itself registers the custom layers
-        [sys.executable, "export.py", "--model", str(tmp_path / "segmenter.keras"), "--out", str(out)],
+        [
+            sys.executable,
+            "export.py",
+            "--model",
+            str(tmp_path / "segmenter.keras"),
+            "--out",
+            str(out),
+        ],
         cwd=REPO,
         capture_output=True,
         text=True,

@@ -16,5 +16,8 @@ __all__, __getattr__ = lazy_exports(
         "quantize_int8": "quantize",
         "convert_fp16": "quantize",
         "info_from_run": "run_metadata",
+        "segmenter_info_from_run": "run_metadata",
+        "export_segmenter": "segmenter_export",
+        "int8_decision": "segmenter_export",
     },
 )

@@ -6,6 +6,8 @@ __all__, __getattr__ = lazy_exports(
     __name__,
     {
         "VegetationRuntime": "vegetation_runtime",
+        "open_runtime": "vegetation_runtime",
+        "DenseRuntime": "dense_inference",
         "process_frames": "vegetation_runtime",
         "frame_pairs": "vegetation_runtime",
         "Unwrapper": "vegetation_runtime",

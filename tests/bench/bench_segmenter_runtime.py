@@ -1,7 +1,7 @@
 """Speed of the dense segmenter on the robot's path, beside the window classifier, same run.
 
     python tests/bench/bench_segmenter_runtime.py --run RUN --work runs/bench_segmenter_runtime \\
-        [--visual V --thermal T --geometry geometry.json --panorama 240,640 --scales 1,0.5
+        [--visual V --thermal T --geometry geometry.json --panorama 240,640 --scales 1,0.5,0.25
          --repeats 5 --classifier classifier.onnx]
 
 ``RUN`` holds ``segmenter.keras`` and its exports ``segmenter.onnx`` / ``segmenter.int8.onnx``
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
     parser.add_argument("--thermal", type=Path, default=SAMPLE_OMNI / "ir" / "scene_000_day.png")
     parser.add_argument("--geometry", type=Path, default=SAMPLE_OMNI / "geometry.json")
     parser.add_argument("--panorama", default="240,640", help="rows,cols of the unwrapped frame")
-    parser.add_argument("--scales", default="1,0.5")
+    parser.add_argument("--scales", default="1,0.5,0.25")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--classifier", type=Path, help="window classifier .onnx (else built)")
     parser.add_argument("--classifier-size", type=int, default=224)

@@ -182,3 +182,23 @@ def test_omni_score_of_a_perfect_and_an_empty_mask(tmp_path):
     assert score_omni.score_folder(predicted, tmp_path / "masks", geometry, panorama)[0]["iou"] == 0
     (predicted / "d_mask.png").unlink()
     assert score_omni.main(args) == 2
+
+
+def test_a_window_classifier_still_needs_thermal_and_takes_no_scale(tmp_path, frames, capsys):
+    from tests.deepfusenet.runtime.test_runtime import write_colour_model
+
+    model = write_colour_model(tmp_path / "classifier.onnx")
+    args = [
+        "--model",
+        str(model),
+        "--visual",
+        str(tmp_path / "f.png"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert vegetation_runtime.main(args) == 2
+    assert "--thermal is required" in capsys.readouterr().err
+    args += ["--thermal", str(tmp_path / "ir" / "f.png")]
+    assert vegetation_runtime.main([*args, "--scale", "0.5"]) == 2
+    assert "--scale is for segmenter exports" in capsys.readouterr().err
+    assert isinstance(vegetation_runtime.open_runtime(model), vegetation_runtime.VegetationRuntime)
