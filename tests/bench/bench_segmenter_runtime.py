@@ -133,7 +133,10 @@ def matmul_gflops(precision: str, repeats: int = 10) -> float:
         graph = helper.make_graph(
             [helper.make_node(op, ["a", "b"], ["c"])],
             "matmul",
-            [helper.make_tensor_value_info(x, t, [n, n]) for x, t in zip("ab", types[:2], strict=True)],
+            [
+                helper.make_tensor_value_info(x, t, [n, n])
+                for x, t in zip("ab", types[:2], strict=True)
+            ],
             [helper.make_tensor_value_info("c", types[2], [n, n])],
         )
         proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
