@@ -8,6 +8,9 @@ ONNX file's metadata, written by ``export.py``.
 
 Pipeline per frame pair: read (``image_io.read_visual`` / ``read_thermal``, i.e. the kit's thermal
 normalisation) -> optionally unwrap both O-D donut frames to panoramas (``preprocessing.omni``) ->
+optionally warp the thermal frame onto the visual one (``--registration reg.json`` from
+``python -m preprocessing.register``; for an O-D rig's registration both frames are unwrapped with
+their own camera's geometry first, :func:`preprocessing.registration_file.aligned_pair`) ->
 the kit's one windowed-inference loop, :func:`deepfusenet.runtime.windowed_inference.probability_map`
 (padding, windows resized to the model's ``S x S``, one batched onnxruntime call per
 ``batch_size`` windows, each window's vegetation probability averaged over the pixels it covers,
@@ -18,10 +21,11 @@ CLI::
 
     python -m deepfusenet.runtime --model deepfusenet.onnx --visual V --thermal T --out DIR \\
         [--calib calib.json | --donut-centre CX,CY --r-inner R --r-outer R | --geometry geometry.json] \\
-        [--window PX --stride PX --label-region PX --threshold P]
+        [--registration reg.json] [--window PX --stride PX --label-region PX --threshold P]
 
 ``V`` / ``T`` are two files or two folders (frames paired by file stem). ``DIR`` receives
-``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``.
+``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``
+(``timing.json``'s summary records the registration file, model and matrix applied).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from deepfusenet.runtime import windowed_inference
 from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
+from preprocessing.registration_file import Registration, aligned_pair, read_registration
 from preprocessing.scene_io import overlay, pair_scene_folders, write_png
 
 DEFAULT_THRESHOLD = 0.5
@@ -312,13 +317,24 @@ def process_frames(
     out_dir: Path,
     *,
     unwrapper: Unwrapper | None = None,
+    registration: Registration | None = None,
     window: int | None = None,
     stride: int | None = None,
     label_region: int | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     echo: bool = True,
 ) -> list[FrameTiming]:
-    """Masks, overlays and timings for frame pairs; writes ``out_dir/timing.{json,csv}`` too."""
+    """Masks, overlays and timings for frame pairs; writes ``out_dir/timing.{json,csv}`` too.
+
+    ``registration`` (:func:`preprocessing.registration_file.read_registration`) warps each
+    thermal frame onto its visual frame before inference (timed with the unwrap); an O-D rig's
+    registration unwraps both frames itself, so it cannot be combined with ``unwrapper``.
+    """
+    if registration is not None and registration.omni is not None and unwrapper is not None:
+        raise ValueError(
+            f"registration {registration.path} is an O-D rig's: it unwraps both frames with each "
+            "camera's calibration itself; drop --calib / --donut-centre / --geometry"
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     timings = []
     for name, visual_path, thermal_path in pairs:
@@ -327,6 +343,8 @@ def process_frames(
         read_done = time.perf_counter()
         if unwrapper is not None:
             visual, thermal = unwrapper(name, visual, thermal)
+        if registration is not None:
+            visual, thermal = aligned_pair(visual, thermal, registration, frame=name)
         unwrap_done = time.perf_counter()
         probability = runtime.probability_map(
             visual, thermal, window=window, stride=stride, label_region=label_region
@@ -355,14 +373,18 @@ def process_frames(
                 f"windows+inference {timing.infer_s * 1e3:.0f} ms, write "
                 f"{timing.write_s * 1e3:.0f} ms, total {timing.total_s * 1e3:.0f} ms"
             )
-    write_timings(out_dir, timings, runtime)
+    write_timings(out_dir, timings, runtime, registration)
     return timings
 
 
 def write_timings(
-    out_dir: Path, timings: Sequence[FrameTiming], runtime: VegetationRuntime
+    out_dir: Path,
+    timings: Sequence[FrameTiming],
+    runtime: VegetationRuntime,
+    registration: Registration | None = None,
 ) -> None:
-    """``timing.json`` (frames + summary) and ``timing.csv`` (one row per frame), atomically."""
+    """``timing.json`` (frames + summary, with the registration applied or null) and
+    ``timing.csv`` (one row per frame), atomically."""
     total = sum(t.total_s for t in timings)
     summary = {
         "model": str(runtime.path),
@@ -371,6 +393,7 @@ def write_timings(
         "mean_total_s": total / len(timings) if timings else None,
         "frames_per_s": len(timings) / total if total > 0 else None,
         "note": "the first frame includes onnxruntime's warm-up",
+        "registration": None if registration is None else registration.summary(),
     }
     document = {"summary": summary, "frames": [asdict(t) for t in timings]}
     write_bytes_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
@@ -427,6 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     omni_group.add_argument(
         "--panorama", type=_parse_shape, default=None, help="panorama rows,cols (default 181,1760)"
     )
+    parser.add_argument(
+        "--registration",
+        type=Path,
+        help="reg.json (python -m preprocessing.register): warp thermal onto visual first",
+    )
     window_group = parser.add_argument_group("windows")
     window_group.add_argument("--window", type=int, help="window side in pixels (default: model S)")
     window_group.add_argument("--stride", type=int, help="window step in pixels (default window/2)")
@@ -481,6 +509,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             pairs,
             args.out,
             unwrapper=_unwrapper(args),
+            registration=None
+            if args.registration is None
+            else read_registration(args.registration),
             window=args.window,
             stride=args.stride,
             label_region=args.label_region,

@@ -323,3 +323,62 @@ def test_runtime_cli_runs_where_tensorflow_cannot_be_imported(tmp_path, model_pa
     )
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "out" / "donut_mask.png").is_file()
+
+
+def _registration_file(path: Path, matrix, shape, omni=None) -> Path:
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+
+    document = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "model": "translation",
+        "per_frame": False,
+        "matrix": matrix,
+        "visual_shape": list(shape),
+        "thermal_shape": list(shape),
+        "omni": omni,
+        "pairs": {"a": {"matrix": matrix}},
+    }
+    path.write_text(json.dumps(document))
+    return path
+
+
+def test_cli_warps_the_thermal_frame_by_the_registration_first(tmp_path, capsys):
+    model = write_colour_model(tmp_path / "thermal.onnx", inputs=("thermal",))  # warm = vegetation
+    for folder in ("visual", "ir"):
+        (tmp_path / folder).mkdir()
+    thermal = np.zeros((SIZE, 4 * SIZE), np.uint8)
+    thermal[:, SIZE : 2 * SIZE] = 255  # the thermal camera sees the warm patch 8 px to the right
+    _write(tmp_path / "visual" / "a.png", half_green_frame(SIZE, 4 * SIZE))
+    _write(tmp_path / "ir" / "a.png", thermal)
+    shift = [[1.0, 0.0, -float(SIZE)], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    registration = _registration_file(tmp_path / "reg.json", shift, thermal.shape)
+    argv = ["--model", str(model), "--visual", str(tmp_path / "visual")]
+    argv += ["--thermal", str(tmp_path / "ir"), "--stride", str(SIZE)]
+    assert main([*argv, "--out", str(tmp_path / "plain")]) == 0
+    plain = cv2.imread(str(tmp_path / "plain" / "a_mask.png"), cv2.IMREAD_UNCHANGED)
+    assert (plain[:, SIZE : 2 * SIZE] == 255).all() and not plain[:, :SIZE].any()
+    assert main([*argv, "--out", str(tmp_path / "reg"), "--registration", str(registration)]) == 0
+    mask = cv2.imread(str(tmp_path / "reg" / "a_mask.png"), cv2.IMREAD_UNCHANGED)
+    assert (mask[:, :SIZE] == 255).all() and not mask[:, SIZE:].any()
+    summary = json.loads((tmp_path / "reg" / "timing.json").read_text())["summary"]
+    assert summary["registration"]["file"] == str(registration)
+    assert summary["registration"]["matrix"] == shift
+    assert (
+        json.loads((tmp_path / "plain" / "timing.json").read_text())["summary"]["registration"]
+        is None
+    )
+
+
+def test_cli_refuses_a_registration_of_other_frames_or_two_unwraps(tmp_path, model_path, capsys):
+    visual, thermal = donut_pair(tmp_path)
+    argv = ["--model", str(model_path), "--visual", str(visual), "--thermal", str(thermal)]
+    other = _registration_file(tmp_path / "other.json", np.eye(3).tolist(), (32, 32))
+    assert main([*argv, "--out", str(tmp_path / "o"), "--registration", str(other)]) == 2
+    assert "made for thermal frames of 32x32" in capsys.readouterr().err
+    geometry = {"center": [32, 32], "r_inner": 5, "r_outer": 30}
+    omni = {"visual": geometry, "ir": geometry, "panorama_shape": [16, 64]}
+    od = _registration_file(tmp_path / "od.json", np.eye(3).tolist(), (16, 64), omni)
+    argv += ["--donut-centre", "32,32", "--r-inner", "5", "--r-outer", "30"]
+    assert main([*argv, "--out", str(tmp_path / "o"), "--registration", str(od)]) == 2
+    assert "is an O-D rig's" in capsys.readouterr().err
