@@ -3,6 +3,11 @@
     python -m preprocessing --visual DIR --ir DIR [--masks DIR] --out DIR
         [--methods mndvi,thermal,trf,trf_union,trf_genetic] [--resize-ir]
         [--time-of-day day|night|auto] [--thermal-classes 2|3] [--max-histograms N]
+        [--registration reg.json]
+
+``--registration`` (from ``python -m preprocessing.register``) warps every IR frame onto its
+visual frame before the methods run (O-D rigs: both frames and the mask unwrapped first); it is
+recorded in ``thresholds.json`` and ``metrics.json``.
 
 Writes, under ``--out``:
 
@@ -35,6 +40,7 @@ import numpy as np
 from preprocessing.atomic_io import write_json_atomic
 from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts, roc_from_counts
 from preprocessing.plots import plot_histograms, plot_roc
+from preprocessing.registration_file import load_registered_scene, read_registration
 from preprocessing.scene_io import LoadedScene, load_scene, overlay, pair_scene_folders, write_png
 from preprocessing.thermal import thermal_region
 from preprocessing.trf import TrfResult, fuse_masks, trf_details
@@ -149,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_argument(
         "--resize-ir", action="store_true", help="resize IR frames to the visual size"
     )
+    inputs.add_argument(
+        "--registration",
+        type=Path,
+        help="reg.json (python -m preprocessing.register): warp IR onto visual frames first",
+    )
     method = parser.add_argument_group("methods")
     method.add_argument(
         "--methods", default="mndvi,thermal,trf,trf_union", help=f"from: {', '.join(METHODS)}"
@@ -182,6 +193,13 @@ def run(args: argparse.Namespace) -> dict:
     """Process the scene folders as the parsed arguments say; return the metrics dict (or {})."""
     methods = parse_methods(args.methods)
     scenes = pair_scene_folders(args.visual, args.ir, args.masks)
+    registration = None
+    if args.registration is not None:
+        if args.resize_ir:
+            raise ValueError(
+                "--registration already maps IR frames onto visual ones; drop --resize-ir"
+            )
+        registration = read_registration(args.registration)
     out: Path = args.out
     options = {"time_of_day": args.time_of_day, "thermal_classes": args.thermal_classes}
     started = time.perf_counter()
@@ -190,7 +208,10 @@ def run(args: argparse.Namespace) -> dict:
     roc_totals = {name: None for name in methods}
     thresholds_record: dict[str, dict] = {}
     for number, scene_files in enumerate(scenes, start=1):
-        scene = load_scene(scene_files, resize_ir=args.resize_ir)
+        if registration is None:
+            scene = load_scene(scene_files, resize_ir=args.resize_ir)
+        else:
+            scene = load_registered_scene(scene_files, registration)
         try:
             details = trf_details(scene.visual, scene.ir, **options)
         except ValueError as error:
@@ -233,14 +254,15 @@ def run(args: argparse.Namespace) -> dict:
             elapsed = time.perf_counter() - started
             print(f"[{number}/{len(scenes)}] {scene.name} ({elapsed:.1f} s)", file=sys.stderr)
     seconds = time.perf_counter() - started
+    applied = {} if registration is None else {"registration": registration.summary()}
     write_json(
         out / "thresholds.json",
-        {"seconds": seconds, "n_images": len(scenes), "images": thresholds_record},
+        {"seconds": seconds, "n_images": len(scenes), **applied, "images": thresholds_record},
     )
     if not truths:
         return {}
     names = [scene.name for scene in scenes]
-    metrics: dict = {"n_images": len(scenes), "seconds": seconds, "methods": {}}
+    metrics: dict = {"n_images": len(scenes), "seconds": seconds, **applied, "methods": {}}
     curves, points = {}, {}
     for name in methods:
         pooled = pooled_metrics(masks[name], truths)

@@ -3,7 +3,7 @@
 Written by ``python -m preprocessing.register`` (:func:`registration_document` builds it), read by
 every consumer where the two streams meet (the preprocessing CLI's TRF, the robot runtime) with
 :func:`read_registration`, applied with :func:`aligned_pair` (or :func:`warp_thermal` on frames
-already in the registered geometry). Fields (``format_version`` 1):
+already in the registered geometry; :func:`load_registered_scene` for a scene with its mask). Fields (``format_version`` 1):
 
 - ``matrix``: (3, 3) thermal pixel -> visual pixel, ``visual ~ matrix @ thermal`` on
   ``(column, row, 1)``, pixel centres at integers (OpenCV's convention); null with ``per_frame``;
@@ -28,7 +28,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from preprocessing.image_io import read_thermal, read_visual
 from preprocessing.planar_transforms import check_model
+from preprocessing.scene_io import LoadedScene, Scene, read_mask
 
 FORMAT = "deepfusenet-kit visual-thermal registration"
 FORMAT_VERSION = 1
@@ -236,3 +238,34 @@ def aligned_pair(
         visual_maps, ir_maps = omni_maps(registration.omni)
         visual, thermal = unwrap(visual, visual_maps), unwrap(thermal, ir_maps)
     return visual, warp_thermal(thermal, registration, visual.shape, frame=frame)
+
+
+def load_registered_scene(scene: Scene, registration: Registration) -> LoadedScene:
+    """Read a scene's frames (and mask) aligned by ``registration`` (:func:`aligned_pair`).
+
+    The mask lives in the visual frame: for an O-D rig it is unwrapped with the visual camera's
+    geometry (nearest neighbour), like the visual frame.
+
+    Raises
+    ------
+    ValueError
+        Unreadable files, frames other than those registered, or a mask of another size.
+    """
+    visual, ir = aligned_pair(
+        read_visual(scene.visual), read_thermal(scene.ir), registration, frame=scene.name
+    )
+    mask = None
+    if scene.mask is not None:
+        mask = read_mask(scene.mask)
+        if registration.omni is not None:
+            from preprocessing.omni import unwrap
+
+            visual_maps = omni_maps(registration.omni)[0]
+            mask = unwrap(mask.astype(np.uint8), visual_maps, interpolation=cv2.INTER_NEAREST) > 0
+        if mask.shape != visual.shape[:2]:
+            raise ValueError(
+                f"scene {scene.name}: mask {scene.mask} ({mask.shape[1]}x{mask.shape[0]}) and "
+                f"the registered visual frame ({visual.shape[1]}x{visual.shape[0]}, width x "
+                "height) differ in size; masks must cover the visual frame"
+            )
+    return LoadedScene(scene.name, visual, ir, mask)

@@ -60,7 +60,12 @@ def warped_thermal(
     return (255.0 - seen).astype(np.float32)
 
 
-def generator_pair(scene_seed: int, misregistration_seed: int, time_of_day: str):
+def generator_pair(
+    scene_seed: int,
+    misregistration_seed: int,
+    time_of_day: str,
+    camera: ThermalCamera = ThermalCamera(),  # noqa: B008 - frozen dataclass
+):
     """A plants18 scene and its thermal frame, misregistered as the generator does it.
 
     Returns
@@ -68,7 +73,8 @@ def generator_pair(scene_seed: int, misregistration_seed: int, time_of_day: str)
     visual : (240, 640, 3) uint8 RGB
     thermal : (240, 640) float32 0-255 (the kit's thermal normalisation of the 8-bit frame)
     truth : (3, 3) thermal -> visual matrix, the inverse of the generator's colour -> thermal
-        misregistration drawn from ``misregistration_seed`` (``capture`` draws it first)
+        misregistration drawn from ``misregistration_seed`` (``capture`` draws it first) within
+        ``camera``'s ``max_shift_px`` / ``max_rotation_deg``
     """
     scene = compose_scene(GENERATOR_SHAPE, np.random.default_rng(scene_seed))
     rng = np.random.default_rng(1000 + scene_seed)
@@ -78,9 +84,9 @@ def generator_pair(scene_seed: int, misregistration_seed: int, time_of_day: str)
         scene.labels, rng, time_of_day=time_of_day, shade=shade, supply=supply
     )
     temperature = temperature_map(scene.labels, light, time_of_day, rng, supply=supply)
-    thermal = capture(temperature, np.random.default_rng(misregistration_seed))
+    thermal = capture(temperature, np.random.default_rng(misregistration_seed), camera=camera)
     colour_to_thermal = misregistration(
-        GENERATOR_SHAPE, np.random.default_rng(misregistration_seed), ThermalCamera()
+        GENERATOR_SHAPE, np.random.default_rng(misregistration_seed), camera
     )
     truth = np.linalg.inv(np.vstack([colour_to_thermal, (0.0, 0.0, 1.0)]))
-    return visual, normalise_thermal(thermal), truth
+    return visual, normalise_thermal(thermal), truth, scene.labels

@@ -40,7 +40,7 @@ def _synthetic_rig(count: int = 3) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 def test_generator_rig_is_written_read_back_and_applied(tmp_path, capsys):
     frames, truth = {}, None
     for scene_seed in range(3):
-        visual, thermal, truth = generator_pair(scene_seed, 7, "day")
+        visual, thermal, truth, _ = generator_pair(scene_seed, 7, "day")
         frames[f"scene{scene_seed}"] = (visual, thermal)
     out = tmp_path / "reg.json"
     argv = _write_pairs(tmp_path, frames)
@@ -194,3 +194,43 @@ def test_warp_thermal_refuses_frames_of_another_size(tmp_path):
     registration = read_registration(tmp_path / "reg.json")
     with pytest.raises(ValueError, match="made for thermal frames of 240x180"):
         warp_thermal(np.zeros((90, 120), np.float32), registration, SHAPE)
+
+
+@pytest.mark.slow
+def test_trf_on_registered_scenes_matches_trf_on_aligned_ones(tmp_path):
+    from plants18.scene_layout import vegetation_mask
+    from plants18.thermal_camera import ThermalCamera
+    from preprocessing.__main__ import main as preprocessing_main
+
+    rig = ThermalCamera(max_shift_px=12.0, max_rotation_deg=3.0)
+    aligned = ThermalCamera(max_shift_px=0.0, max_rotation_deg=0.0)
+    for name, camera in (("misregistered", rig), ("aligned", aligned)):
+        for scene_seed in range(3):
+            visual, thermal, _, labels = generator_pair(scene_seed, 3, "day", camera)
+            stem = tmp_path / name
+            write_png(stem / "visual" / f"s{scene_seed}.png", visual)
+            write_png(stem / "ir" / f"s{scene_seed}.png", np.clip(thermal, 0, 255).astype(np.uint8))
+            write_png(
+                stem / "masks" / f"s{scene_seed}.png",
+                vegetation_mask(labels).astype(np.uint8) * 255,
+            )
+    folders = {name: tmp_path / name for name in ("misregistered", "aligned")}
+    reg = tmp_path / "reg.json"
+    assert main(["--visual", str(folders["misregistered"] / "visual"), "--ir",
+                 str(folders["misregistered"] / "ir"), "--out", str(reg), "--quiet"]) == 0  # fmt: skip
+
+    def trf(folder, *extra):
+        out = tmp_path / f"trf-{folder.name}-{len(extra)}"
+        argv = ["--visual", str(folder / "visual"), "--ir", str(folder / "ir"), "--masks",
+                str(folder / "masks"), "--out", str(out), "--methods", "trf", "--quiet",
+                "--max-histograms", "0", *extra]  # fmt: skip
+        assert preprocessing_main(argv) == 0
+        return json.loads((out / "metrics.json").read_text())
+
+    before = trf(folders["misregistered"])
+    after = trf(folders["misregistered"], "--registration", str(reg))
+    truth = trf(folders["aligned"])
+    assert after["registration"]["file"] == str(reg) and "registration" not in before
+    tpr = {k: m["methods"]["trf"]["pooled"]["tpr"] for k, m in
+           (("before", before), ("after", after), ("aligned", truth))}  # fmt: skip
+    assert abs(tpr["after"] - tpr["aligned"]) < 0.5 * abs(tpr["before"] - tpr["aligned"]), tpr

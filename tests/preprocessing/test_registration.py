@@ -62,7 +62,7 @@ def test_a_thermal_frame_of_another_size_maps_its_own_pixels():
 def test_generator_misregistered_pairs_are_recovered(time_of_day):
     errors, before = [], []
     for scene_seed in range(3):
-        visual, thermal, truth = generator_pair(scene_seed, 40 + scene_seed, time_of_day)
+        visual, thermal, truth, _ = generator_pair(scene_seed, 40 + scene_seed, time_of_day)
         result = register_pair(visual, thermal, "similarity")
         assert result.trustworthy, result.refusal
         errors.append(mean_corner_error(result.matrix, truth, thermal.shape))

@@ -48,7 +48,7 @@ def test_a_generator_rig_is_recovered_to_half_a_pixel(time_of_day):
     # one misregistration (same seed) seen in six scenes: a fixed rig
     pairs, truth, errors = {}, None, {}
     for scene_seed in range(6):
-        visual, thermal, truth = generator_pair(scene_seed, 7, time_of_day)
+        visual, thermal, truth, _ = generator_pair(scene_seed, 7, time_of_day)
         pairs[scene_seed] = register_pair(visual, thermal, "similarity")
         errors[scene_seed] = mean_corner_error(pairs[scene_seed].matrix, truth, (240, 640))
     rig = combine_registrations(pairs)
