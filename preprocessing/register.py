@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> dict:
         "options": {
             "max_side": options.max_side,
             "min_correlation": options.min_correlation,
-            "max_level_disagreement_px": options.max_level_disagreement_px,
+            "max_level_disagreement": options.max_level_disagreement,
             "max_rig_residual_px": None if args.per_frame else args.max_rig_residual,
         },
         "seconds": time.perf_counter() - started,

@@ -26,7 +26,9 @@ Cross-spectral, coarse to fine:
 Confidence: ``correlation``, the ECC correlation of the finest level's edge magnitudes, and
 ``level_disagreement_px``, how far (mean over the thermal frame's corners, visual pixels) the final
 estimate lies from the next-coarser level's. A pair is trustworthy when the correlation is at least
-``min_correlation``, the disagreement at most ``max_level_disagreement_px`` and the thermal frame
+``min_correlation``, the disagreement at most ``max_level_disagreement`` pixels of that coarser
+level (its own precision: a level half as fine may be off by twice as many visual pixels) and the
+thermal frame
 lands as a convex quadrilateral of plausible size; otherwise :attr:`PairRegistration.refusal`
 says why. A fixed rig's pairs are combined by :mod:`preprocessing.rig_registration`.
 
@@ -77,7 +79,8 @@ class RegistrationOptions:
     orientation_iterations : ECC iterations of the finest level's orientation polish
         (three-channel, so slower; 0 = no polish)
     min_correlation : lowest finest-level edge correlation of a trustworthy pair
-    max_level_disagreement_px : most a trustworthy estimate may lie from the next-coarser one
+    max_level_disagreement : most a trustworthy estimate may lie from the next-coarser one, in
+        pixels of that coarser level
     global_candidates : how many of the global search's best starts ECC tries
     rotations_deg, scales : the global search's grid (translation: no rotation, no scale)
     """
@@ -85,11 +88,11 @@ class RegistrationOptions:
     max_side: int = 640
     coarsest_side: int = 160
     sigma_px: float = DEFAULT_SIGMA_PX
-    iterations: tuple[int, ...] = (60, 30, 15)
-    orientation_iterations: int = 8
+    iterations: tuple[int, ...] = (20, 10, 8)
+    orientation_iterations: int = 4
     min_correlation: float = 0.25
-    max_level_disagreement_px: float = 3.0
-    global_candidates: int = 3
+    max_level_disagreement: float = 1.5
+    global_candidates: int = 2
     rotations_deg: tuple[float, ...] = DEFAULT_ROTATIONS_DEG
     scales: tuple[float, ...] = DEFAULT_SCALES
 
@@ -292,10 +295,13 @@ def register_pair(
         refusal = (
             f"edge correlation {correlation:.3f} < {options.min_correlation} (frames too unlike)"
         )
-    if refusal is None and disagreement > options.max_level_disagreement_px:
+    # one pixel of the next-coarser level, in visual pixels
+    coarser_pixel = max(visual_shape) / max(shapes[1]) if len(shapes) > 1 else 1.0
+    allowed = options.max_level_disagreement * coarser_pixel
+    if refusal is None and disagreement > allowed:
         refusal = (
-            f"the finest level moved the estimate {disagreement:.2f} px > "
-            f"{options.max_level_disagreement_px} px (pyramid levels disagree)"
+            f"the finest level moved the estimate {disagreement:.2f} px > {allowed:.2f} px "
+            f"({options.max_level_disagreement} px of the coarser level; pyramid levels disagree)"
         )
     if refusal is None:
         refusal = _implausible(matrix, visual_shape, thermal_shape)

@@ -15,8 +15,8 @@ absolute numbers.
   our estimate on the unwarped pair composed with the known warp. RoadScene's alignment is itself
   off by a few pixels on many pairs (edge overlays show it), so the first measures the data set as
   much as the method; the second measures how well the known warp is recovered.
-- Methods: ours (``register_pair``, similarity, default ``max_side`` 640), ours at
-  ``max_side=320`` (fast), plain intensity ECC (``cv2.findTransformECC`` on the grey frames,
+- Methods: ours (``register_pair``, similarity, default options: ``max_side`` 640), ours fast
+  (``max_side=320``, ECC iterations (15, 8, 6), orientation polish 3), plain intensity ECC (``cv2.findTransformECC`` on the grey frames,
   affine, from identity) and ORB features + RANSAC (``cv2.estimateAffinePartial2D``).
 - Time: one core (``cv2.setNumThreads(1)``), median CPU seconds per pair (``time.process_time``,
   so other processes on a shared machine do not inflate it), with ratios to intensity ECC
@@ -51,6 +51,8 @@ from preprocessing.registration import RegistrationOptions, register_pair  # noq
 
 SHAPE = (480, 640)
 SUCCESS_PX = 3.0
+FAST = RegistrationOptions(max_side=320, iterations=(15, 8, 6), orientation_iterations=3)
+"""The speed setting: half the resolution, fewer ECC iterations."""
 
 
 def random_similarity(rng: np.random.Generator) -> np.ndarray:
@@ -115,7 +117,7 @@ def orb_ransac(visual, thermal):
 
 METHODS = {
     "ours (max_side 640)": ours(RegistrationOptions()),
-    "ours (max_side 320)": ours(RegistrationOptions(max_side=320)),
+    "ours (max_side 320, fast)": ours(FAST),
     "intensity ECC": intensity_ecc,
     "ORB + RANSAC": orb_ransac,
 }
@@ -172,7 +174,7 @@ def run_registration(label: str, pairs) -> dict:
     print(
         f"\n{label}: {len(rows['intensity ECC']['seconds'])} trials (pairs x 2 polarities), 640 x 480, one core"
     )
-    print(f"{'method':22s} {'success vs data set':>20s} {'median px':>10s} {'success consistency':>20s}"
+    print(f"{'method':26s} {'success vs data set':>20s} {'median px':>10s} {'success consistency':>20s}"
           f" {'median px':>10s} {'CPU ms':>8s} {'x ECC':>6s}")  # fmt: skip
     summary = {}
     for name, row in rows.items():
@@ -186,7 +188,7 @@ def run_registration(label: str, pairs) -> dict:
             "ms_per_pair": 1e3 * seconds,
         }
         s = summary[name]
-        print(f"{name:22s} {s['success_dataset']:>19.1%} {s['median_dataset_px']:>10.2f} "
+        print(f"{name:26s} {s['success_dataset']:>19.1%} {s['median_dataset_px']:>10.2f} "
               f"{s['success_consistency']:>19.1%} {s['median_consistency_px']:>10.2f} "
               f"{s['ms_per_pair']:>8.1f} {seconds / ecc_seconds:>6.2f}")  # fmt: skip
     return summary
