@@ -4,7 +4,9 @@ import importlib
 
 import pytest
 
-PACKAGES = [f"deepfusenet.{name}" for name in ("models", "data", "training", "export", "runtime", "scenes")]
+PACKAGES = [
+    f"deepfusenet.{name}" for name in ("models", "data", "training", "export", "runtime", "scenes")
+]
 PACKAGES += ["calibration"]
 
 
