@@ -7,7 +7,7 @@ import pytest
 PACKAGES = [
     f"deepfusenet.{name}" for name in ("models", "data", "training", "export", "runtime", "scenes")
 ]
-PACKAGES += ["calibration"]
+PACKAGES += ["calibration", "preprocessing"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)
