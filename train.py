@@ -1,7 +1,8 @@
 """Train DeepFuseNet and its companion models: ``python train.py`` (see ``--help``).
 
-With no arguments every stage (bottleneck, autoencoder, finetune, fuse) is trained on the sample
-plants18 dataset (generated into ``plants18/sample`` if missing) and the run folder is
+With no arguments every stage (bottleneck, autoencoder, finetune, fuse on the sample plants18
+patches, generated into ``plants18/sample`` if missing; segment, the dense segmenter, on the
+sample's scenes) is trained and the run folder is
 ``runs/<UTC timestamp>``; ``runs/latest`` is then a symbolic link to it. ``--resume`` without
 ``--out`` continues ``runs/latest``.
 
@@ -27,8 +28,8 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 REPO_ROOT = Path(__file__).resolve().parent
 RUNS = Path("runs")
-STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
-EPOCH_OPTIONS = ("bottleneck", "autoencoder", "safe_cnn", "finetune", "fuse")
+STAGES = ("bottleneck", "autoencoder", "finetune", "fuse", "segment")
+EPOCH_OPTIONS = ("bottleneck", "autoencoder", "safe_cnn", "finetune", "fuse", "segment")
 # the option that makes train.py the comparison's command line (see main)
 COMPARE = "--compare"
 
@@ -41,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="train.py",
         description=(
             "Train the DeepFuseNet kit: bottleneck top models (A.11), sparse autoencoders + "
-            "SAFE-CNN (3.3.4), fine-tuned streams (A.13) and the merged DeepFuseNet (A.14)."
+            "SAFE-CNN (3.3.4), fine-tuned streams (A.13), the merged DeepFuseNet (A.14) and the "
+            "dense two-stream segmenter (segment)."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         epilog=(
@@ -89,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=list(STAGES),
         choices=STAGES,
-        help="stages to run (always in the order bottleneck, autoencoder, finetune, fuse)",
+        help="stages to run (always in the order bottleneck, autoencoder, finetune, fuse, segment)",
     )
     training.add_argument(
         "--epochs", type=int, default=None, help="epochs of every stage (overrides the below)"
@@ -124,13 +126,50 @@ def build_parser() -> argparse.ArgumentParser:
         "--precision",
         default="fp32",
         choices=["fp32", "bf16"],
-        help="bf16 = Keras mixed_bfloat16 (fast on CPUs with AMX)",
+        help="precision of the patch stages; bf16 = Keras mixed_bfloat16 (fast on CPUs with AMX)",
     )
     training.add_argument("--seed", type=int, default=0)
     training.add_argument(
         "--no-deterministic",
         action="store_true",
         help="do not enable TensorFlow's deterministic ops",
+    )
+
+    segment = parser.add_argument_group("segment stage (the dense segmenter)")
+    segment.add_argument(
+        "--segment-scenes",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="scene folder (visual/, ir/, masks/) (default: the scenes/ of --data; the sample's)",
+    )
+    segment.add_argument(
+        "--split",
+        default=None,
+        help="scenes per split, e.g. train:1-14,val:15-17,test:18-20 (numbers, ranges or names; "
+        "default: by scene number, the last eighth test, the eighth before it val)",
+    )
+    segment.add_argument("--crop", type=int, default=128, help="side of the training crops, px")
+    segment.add_argument("--segment-steps", type=int, default=25, help="steps per epoch")
+    segment.add_argument("--segment-batch-size", type=int, default=8, help="crops per step")
+    segment.add_argument(
+        "--encoder-blocks", type=int, default=3, help="VGG16 blocks per encoder (1-5)"
+    )
+    segment.add_argument(
+        "--freeze-blocks", type=int, default=2, help="lowest encoder blocks left untrained"
+    )
+    segment.add_argument(
+        "--modality-dropout",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="chance that a training crop loses one stream (a camera down)",
+    )
+    segment.add_argument(
+        "--segment-precision",
+        default="bf16",
+        choices=["fp32", "bf16"],
+        help="precision of the segment stage",
     )
 
     run = parser.add_argument_group("run folder")
@@ -190,6 +229,7 @@ def config_from_args(args: argparse.Namespace):
         data = ensure_sample()
     else:
         data = args.data
+    scenes = args.segment_scenes if args.segment_scenes is not None else Path(data) / "scenes"
     epochs = {
         name: (args.epochs if args.epochs is not None else getattr(args, f"{name}_epochs"))
         for name in EPOCH_OPTIONS
@@ -216,6 +256,15 @@ def config_from_args(args: argparse.Namespace):
         code_input_size=args.code_input_size,
         deterministic=not args.no_deterministic,
         verbose=0 if args.quiet else 2,
+        segment_scenes=str(scenes),
+        segment_split=args.split,
+        crop=args.crop,
+        segment_batch_size=args.segment_batch_size,
+        segment_steps=args.segment_steps,
+        encoder_blocks=args.encoder_blocks,
+        freeze_blocks=args.freeze_blocks,
+        modality_dropout=args.modality_dropout,
+        segment_precision=args.segment_precision,
     )
 
 
@@ -257,7 +306,14 @@ def main(argv: list[str] | None = None) -> int:
         for name, values in metrics.items()
         if "accuracy" in values
     )
-    print(f"train.py: done in {time.perf_counter() - started:.1f} s; test accuracy: {summary}")
+    accuracy = f"; test accuracy: {summary}" if summary else ""
+    print(f"train.py: done in {time.perf_counter() - started:.1f} s{accuracy}")
+    if "segmenter" in metrics:
+        scores = metrics["segmenter"]
+        print(
+            f"train.py: segmenter pooled test IoU {scores['iou']:.3f} at threshold "
+            f"{scores['threshold']:.2f} (chosen on val)"
+        )
     print(f"train.py: models, metrics.json and plots/ in {config.out}")
     return 0
 

@@ -28,12 +28,14 @@ def build_parser() -> argparse.ArgumentParser:
     patches.add_argument("--val", type=int, default=4, help="pairs per class (4)")
     patches.add_argument("--test", type=int, default=4, help="pairs per class (4)")
     scenes = parser.add_argument_group("scenes and O-D donuts")
-    scenes.add_argument("--scenes", type=int, default=8, help="scene layouts (8)")
+    scenes.add_argument("--scenes", type=int, default=16,
+                        help="scene layouts (16; x2 with --time-of-day both)")  # fmt: skip
     scenes.add_argument("--scene-height", type=int, default=240, help="px (240)")
     scenes.add_argument("--scene-width", type=int, default=640, help="px (640)")
     scenes.add_argument("--donuts", type=int, default=4, help="scenes also rendered as donuts (4)")
     physics = parser.add_argument_group("physics and randomness")
-    physics.add_argument("--time-of-day", choices=("day", "night", "both"), default="day")
+    physics.add_argument("--time-of-day", choices=("day", "night", "both"), default="both",
+                         help="both: every scene by day and by night, patches alternate (both)")  # fmt: skip
     physics.add_argument("--thermal-bits", type=int, choices=(8, 16), default=8,
                          help="8-bit grey (fixed -20..50 C gain) or 16-bit centi-kelvin (8)")  # fmt: skip
     physics.add_argument("--seed", type=int, default=0, help="seed of everything random (0)")

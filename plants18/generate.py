@@ -50,10 +50,10 @@ def generate_sample(
     train: int = 16,
     val: int = 4,
     test: int = 4,
-    n_scenes: int = 8,
+    n_scenes: int = 16,
     scene_shape: tuple[int, int] = (240, 640),
     n_donuts: int = 4,
-    time_of_day: str = "day",
+    time_of_day: str = "both",
     seed: int = 0,
     thermal_bits: int = 8,
     overwrite: bool = False,
@@ -65,11 +65,13 @@ def generate_sample(
     out : folder to create (must not exist, or be empty, unless ``overwrite``)
     patch_size : side of the square patches, pixels (>= 16)
     train, val, test : pairs per class in each split (>= 1 each)
-    n_scenes : number of scene layouts (>= 0); with ``time_of_day="both"`` each is rendered by
-        day and by night, so 2 x n_scenes scenes
+    n_scenes : number of scene layouts (>= 0); with ``time_of_day="both"`` (the default) each is
+        rendered by day and by night, so 2 x n_scenes scenes: the default 32 train the dense
+        segmenter of ``train.py`` (split by layout number)
     scene_shape : (H, W) of the scenes, pixels (H >= 32, W >= 64)
     n_donuts : how many of the scene layouts also get an O-D donut rendering (<= n_scenes)
-    time_of_day : ``"day"``, ``"night"`` or ``"both"`` (patches alternate day/night)
+    time_of_day : ``"day"``, ``"night"`` or ``"both"`` (patches alternate day/night; a day
+        image is the same file whichever of ``"day"`` and ``"both"`` made it)
     seed : seed of everything random
     thermal_bits : 8 (grey, fixed gain -20..50 C) or 16 (radiometric centi-kelvin PNG)
     overwrite : replace an existing ``out`` that holds a generated sample (a MANIFEST.json)

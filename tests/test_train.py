@@ -13,6 +13,7 @@ import train
 from deepfusenet.models.model_io import load_model
 from deepfusenet.training import checkpointing
 
+PATCH_STAGES = ["--stages", "bottleneck", "autoencoder", "finetune", "fuse"]
 TINY = ["--weights", "none", "--image-size", "32", "--batch-size", "8", "--augmented-copies",
         "1", "--quiet", "--code-input-size", "16"]  # fmt: skip
 
@@ -25,6 +26,16 @@ def tiny_sample(tmp_path_factory):
     return generate_sample(root, patch_size=32, train=2, val=1, test=1, n_scenes=0, n_donuts=0)
 
 
+@pytest.fixture(scope="module")
+def scene_sample(tmp_path_factory):
+    """Three 32 x 64 scene layouts by day and night (no patches needed by the segment stage)."""
+    from plants18.generate import generate_sample
+
+    root = tmp_path_factory.mktemp("scenes") / "plants18"
+    return generate_sample(root, patch_size=16, train=1, val=1, test=1, n_scenes=3,
+                           scene_shape=(32, 64), n_donuts=0, time_of_day="both")  # fmt: skip
+
+
 class Interrupted(Exception):
     pass
 
@@ -33,7 +44,7 @@ class Interrupted(Exception):
 def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch, capsys):
     out, cache = tmp_path / "run", tmp_path / "cache"
     args = ["--data", str(tiny_sample), "--out", str(out), "--cache-dir", str(cache), "--epochs",
-            "2", *TINY]  # fmt: skip
+            "2", *PATCH_STAGES, *TINY]  # fmt: skip
     original = checkpointing.EpochCheckpoint.on_epoch_end
 
     def die_in_fusion(self, epoch, logs=None):
@@ -162,3 +173,74 @@ def test_compare_is_handed_whole_to_the_comparison(monkeypatch, flag):
     argv = [*flag, "--scenes", "DIR", "--out", "OUT", "--window", "24"]
     assert train.main(argv) == 7 and seen == [argv]
     assert "--compare" not in {a for g in train.build_parser()._actions for a in g.option_strings}
+
+
+SEGMENT_TINY = ["--stages", "segment", "--weights", "none", "--segment-epochs", "2",
+                "--segment-steps", "2", "--crop", "16", "--segment-batch-size", "4",
+                "--encoder-blocks", "2", "--freeze-blocks", "0", "--segment-precision", "fp32",
+                "--modality-dropout", "0.25", "--quiet"]  # fmt: skip
+
+
+def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    args = ["--data", str(scene_sample), "--out", str(out), *SEGMENT_TINY]
+    original = checkpointing.EpochCheckpoint.on_epoch_end
+
+    def die_after_first_epoch(self, epoch, logs=None):
+        original(self, epoch, logs)
+        if self.name == "segmenter" and epoch == 0:
+            raise Interrupted("simulated kill after the first segmenter epoch")
+
+    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_after_first_epoch)
+    with pytest.raises(Interrupted):
+        train.main(args)
+    assert json.loads((out / "checkpoints" / "segmenter.json").read_text())["epochs_done"] == 1
+    assert "segment_threshold" not in json.loads((out / "run.json").read_text())  # not yet
+    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
+
+    capsys.readouterr()
+    assert train.main([*args, "--resume"]) == 0
+    log = capsys.readouterr().out
+    assert "segmenter: resuming after epoch 1/2" in log and "segmenter pooled test IoU" in log
+    history = json.loads((out / "history.json").read_text())["segmenter"]
+    assert len(history["val_iou"]) == 2  # the finished epoch was kept, one more trained
+
+    assert (out / "segmenter.keras").is_file() and (
+        out / "plots" / "segment_training.png"
+    ).is_file()
+    assert list((out / "plots").glob("segment_overlay_scene_002_*.png"))
+    assert not (out / "segmenter_best.keras").exists()  # removed once the stage finished
+    assert not list((out / "checkpoints").glob("segmenter*"))
+
+    run = json.loads((out / "run.json").read_text())
+    from deepfusenet.training.segment_stage import THRESHOLD_GRID
+
+    assert run["segment_threshold"] in THRESHOLD_GRID
+    assert run["segment_split"] == {  # the default: by layout number, day and night together
+        "train": ["scene_000_day", "scene_000_night"],
+        "val": ["scene_001_day", "scene_001_night"],
+        "test": ["scene_002_day", "scene_002_night"],
+    }
+    assert (run["segment_crop"], run["segment_modality_dropout"]) == (16, 0.25)
+    assert run["segment_precision"] == "fp32" and run["stages"] == ["segment"]
+    assert run["segment_scenes"] == str((scene_sample / "scenes").resolve())
+
+    metrics = json.loads((out / "metrics.json").read_text())["segmenter"]
+    for key in ("tpr", "fpr", "precision", "iou", "f1"):
+        assert 0.0 <= metrics[key] <= 1.0, key
+    assert metrics["test_frames"] == 2 and metrics["threshold"] == run["segment_threshold"]
+    assert metrics["tp"] + metrics["fp"] + metrics["fn"] + metrics["tn"] == 2 * 32 * 64
+
+    # load_model knows the segmenter's custom layers; any frame size in, the same size out
+    model = load_model(out / "segmenter.keras", compile=False)
+    frame = {"visual": np.zeros((1, 20, 36, 3), "float32"),
+             "thermal": np.zeros((1, 20, 36, 3), "float32")}  # fmt: skip
+    assert model.predict(frame, verbose=0).shape == (1, 20, 36, 1)
+
+
+def test_segment_stage_refuses_missing_scenes_before_training(tiny_sample, tmp_path, capsys):
+    code = train.main(["--data", str(tiny_sample), "--out", str(tmp_path / "r"), *TINY])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "scenes" in err and "--segment-scenes DIR" in err
+    assert not (tmp_path / "r" / "bottleneck_visual.keras").exists()  # refused before any stage

@@ -1,9 +1,13 @@
 """Saving and loading the kit's Keras models.
 
 :func:`load_model` loads any model a run folder holds (``deepfusenet.keras``, the stream models,
-``safe_cnn.keras``, the bottleneck top models, the autoencoders) with the kit's custom objects
-registered. The inference models (``deepfusenet.keras``, ``finetune_*.keras``, ``safe_cnn.keras``)
-contain only standard Keras layers; the autoencoders carry :class:`~deepfusenet.models.sparsity.KLSparsity`.
+``safe_cnn.keras``, the bottleneck top models, the autoencoders, the dense ``segmenter.keras``
+and its checkpoints) with the kit's custom objects registered. The window models
+(``deepfusenet.keras``, ``finetune_*.keras``, ``safe_cnn.keras``) contain only standard Keras
+layers; the autoencoders carry :class:`~deepfusenet.models.sparsity.KLSparsity`; the segmenter
+carries :class:`~deepfusenet.models.segmenter.PadToMultiple` and
+:class:`~deepfusenet.models.segmenter.CropToReference`, and its compiled checkpoints the loss
+:class:`~deepfusenet.models.segmenter_loss.BceDiceLoss`.
 :func:`save_model` writes atomically: a temp ``.keras`` file in the same folder, then
 ``os.replace``, so a crash never leaves a truncated model behind.
 
@@ -28,6 +32,23 @@ from preprocessing.atomic_io import atomic_path
 CUSTOM_OBJECTS = {"KLSparsity": KLSparsity}
 
 
+def custom_objects() -> dict[str, type]:
+    """Every custom class a kit ``.keras`` file may hold, by name.
+
+    The segmenter's are imported here, on first use: ``deepfusenet.models.segmenter`` imports the
+    backbone, which imports this module.
+    """
+    from deepfusenet.models.segmenter import CropToReference, PadToMultiple
+    from deepfusenet.models.segmenter_loss import BceDiceLoss
+
+    return {
+        **CUSTOM_OBJECTS,
+        "PadToMultiple": PadToMultiple,
+        "CropToReference": CropToReference,
+        "BceDiceLoss": BceDiceLoss,
+    }
+
+
 def load_model(path: str | Path, *, compile: bool = True) -> keras.Model:
     """Load a ``.keras`` model written by the kit.
 
@@ -41,7 +62,7 @@ def load_model(path: str | Path, *, compile: bool = True) -> keras.Model:
         raise ValueError(f"model file {path}: expected a .keras file written by train.py")
     if not path.is_file():
         raise ValueError(f"model file {path} does not exist; train it with train.py first")
-    return keras.saving.load_model(path, custom_objects=CUSTOM_OBJECTS, compile=compile)
+    return keras.saving.load_model(path, custom_objects=custom_objects(), compile=compile)
 
 
 def saved_layer(model: keras.Model, name: str) -> keras.layers.Layer:

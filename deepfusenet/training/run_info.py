@@ -9,7 +9,9 @@ Format versions:
 
 - 1: every ``run.json`` written so far. Files written before ``format_version`` and
   ``label_region`` existed have neither key; they are read as version 1 with ``label_region`` =
-  ``None`` (the model was labelled by whole windows).
+  ``None`` (the model was labelled by whole windows). The ``segment_*`` keys (the dense
+  segmenter of the ``segment`` stage) were added later in version 1; files without them are read
+  with every ``segment_*`` = ``None`` (no segmenter).
 
 This module imports no TensorFlow or Keras (only the standard library and
 :mod:`preprocessing.atomic_io`), so reading a run folder costs no TensorFlow start-up.
@@ -36,6 +38,17 @@ _OPTIONAL_TEXT = (
     "data_fingerprint",
     "precision",
     "keras_version",
+    "segment_precision",
+    "segment_scenes",
+)
+SEGMENT_SPLITS = ("train", "val", "test")
+SEGMENT_FIELDS = (
+    "segment_threshold",
+    "segment_crop",
+    "segment_modality_dropout",
+    "segment_precision",
+    "segment_scenes",
+    "segment_split",
 )
 _MISSING_HINT = "it is written by `python train.py --out RUN` into the run folder"
 
@@ -67,6 +80,15 @@ class RunInfo:
         training window (``patches.json`` of a scene-built dataset); ``None`` when whole windows
         were labelled (plants18 data, or scenes built without ``--label-region``). Scene masks
         pool a window's probability over the same centre.
+    segment_threshold : the dense segmenter's operating threshold (``probability > threshold`` =
+        vegetation), chosen on the validation scenes (highest pooled IoU); ``None`` when the run
+        has no finished ``segment`` stage. Every consumer of ``segmenter.keras`` uses it.
+    segment_crop : side, pixels, of the square training crops of the segmenter (the frames
+        themselves are used at their stored resolution, scale 1)
+    segment_modality_dropout : chance in [0, 1] that a training crop lost one stream
+    segment_precision : the segmenter's training precision, ``fp32`` or ``bf16``
+    segment_scenes : the scene folder it was trained on (absolute path)
+    segment_split : scene names per split, ``{"train": [...], "val": [...], "test": [...]}``
     format_version : the ``run.json`` format (:data:`FORMAT_VERSION`; see the module docstring)
     """
 
@@ -83,6 +105,12 @@ class RunInfo:
     stages: tuple[str, ...] = field(default_factory=tuple)
     keras_version: str | None = None
     label_region: int | None = None
+    segment_threshold: float | None = None
+    segment_crop: int | None = None
+    segment_modality_dropout: float | None = None
+    segment_precision: str | None = None
+    segment_scenes: str | None = None
+    segment_split: dict[str, list[str]] | None = None
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -107,6 +135,31 @@ class RunInfo:
                 f"label_region must be a positive number of pixels or null, got "
                 f"{self.label_region!r}"
             )
+        for name in ("segment_threshold", "segment_modality_dropout"):
+            value = getattr(self, name)
+            if value is not None and not (_is_number(value) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must be a number in [0, 1] or null, got {value!r}")
+        if self.segment_crop is not None and (
+            not _is_int(self.segment_crop) or self.segment_crop < 1
+        ):
+            raise ValueError(
+                f"segment_crop must be a positive number of pixels or null, got "
+                f"{self.segment_crop!r}"
+            )
+        if self.segment_split is not None:
+            if not isinstance(self.segment_split, Mapping) or not all(
+                key in SEGMENT_SPLITS and _is_text_list(names)
+                for key, names in self.segment_split.items()
+            ):
+                raise ValueError(
+                    f"segment_split must map {'/'.join(SEGMENT_SPLITS)} to lists of scene names "
+                    f"or be null, got {self.segment_split!r}"
+                )
+            object.__setattr__(
+                self,
+                "segment_split",
+                {key: list(names) for key, names in self.segment_split.items()},
+            )
         if self.format_version != FORMAT_VERSION:
             raise ValueError(
                 f"format_version {self.format_version!r}: this kit reads run.json format "
@@ -115,8 +168,15 @@ class RunInfo:
 
     # ----------------------------------------------------------------------------- dict <-> file
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object written to ``run.json`` (every field, ``format_version`` first)."""
+        """The JSON object written to ``run.json`` (``format_version`` first).
+
+        Every field; the ``segment_*`` fields only when the run has a segmenter
+        (``segment_threshold`` set), so a run without one writes the keys it always wrote.
+        """
         values = asdict(self)
+        if self.segment_threshold is None:
+            # a run without a segmenter writes the keys it always wrote
+            values = {key: value for key, value in values.items() if key not in SEGMENT_FIELDS}
         ordered = {"format_version": values.pop("format_version"), **values}
         for key in ("classes", "vegetation_classes", "stages"):
             ordered[key] = list(ordered[key])
@@ -161,7 +221,13 @@ class RunInfo:
         for key in _OPTIONAL_TEXT:
             if values.get(key) is not None and not isinstance(values[key], str):
                 problems.append(f"{key} must be text or null, got {values[key]!r}")
-        for key in ("image_size", "seed", "label_region", "format_version"):
+        if values.get("segment_threshold") is not None and not _is_number(
+            values["segment_threshold"]
+        ):
+            problems.append(
+                f"segment_threshold must be a number, got {values['segment_threshold']!r}"
+            )
+        for key in ("image_size", "seed", "label_region", "segment_crop", "format_version"):
             if values.get(key) is not None and not _is_int(values[key]):
                 problems.append(f"{key} must be an integer, got {values[key]!r}")
         if problems:
@@ -208,6 +274,10 @@ class RunInfo:
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _is_text_list(value: Any) -> bool:

@@ -29,7 +29,6 @@ from pathlib import Path
 
 import keras
 import numpy as np
-from keras import ops
 from matplotlib.figure import Figure
 
 from deepfusenet.data.augment import AugmentParams
@@ -42,6 +41,7 @@ from deepfusenet.data.scene_pipeline import (
 )
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.models.segmenter import build_segmenter
+from deepfusenet.models.segmenter_loss import BceDiceLoss
 from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
 from deepfusenet.training.trainer import configure_precision
 from preprocessing import metrics
@@ -53,31 +53,6 @@ BEST_FILE = "segmenter_best.keras"
 CHECKPOINT_NAME = "segmenter"
 #: Threshold grid searched on the validation frames (as the window classifier's, cwfid_experiment).
 THRESHOLD_GRID = tuple(float(t) for t in np.round(np.arange(0.05, 0.951, 0.05), 2))
-
-
-@keras.saving.register_keras_serializable(package="deepfusenet")
-class BceDiceLoss(keras.losses.Loss):
-    """``bce + dice_weight * (1 - soft Dice)``; Dice pooled over the batch's pixels.
-
-    ``y_true`` (B, H, W, 1) 0/1, ``y_pred`` (B, H, W, 1) probabilities.
-    Soft Dice = (2 sum(p t) + 1) / (sum(p) + sum(t) + 1).
-    """
-
-    def __init__(self, dice_weight: float = 1.0, name: str = "bce_dice", **kwargs):
-        super().__init__(name=name, **kwargs)
-        self.dice_weight = float(dice_weight)
-
-    def call(self, y_true, y_pred):
-        y_true = ops.cast(y_true, "float32")
-        y_pred = ops.cast(y_pred, "float32")
-        bce = ops.mean(keras.losses.binary_crossentropy(y_true, y_pred))
-        overlap = ops.sum(y_true * y_pred)
-        dice = (2.0 * overlap + 1.0) / (ops.sum(y_true) + ops.sum(y_pred) + 1.0)
-        # one number per batch; Keras' reduction over a scalar leaves it unchanged
-        return bce + self.dice_weight * (1.0 - dice)
-
-    def get_config(self):
-        return {**super().get_config(), "dice_weight": self.dice_weight}
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,10 @@ folder, so a later stage can be run alone on a run that has the earlier ones):
 3. ``finetune`` (A.13): per stream, head from the bottleneck stage, last conv block unfrozen,
    trained on cached freeze-boundary features of augmented copies -> ``finetune_*.keras``.
 4. ``fuse`` (A.14): the two fine-tuned streams merged -> ``deepfusenet.keras``.
+5. ``segment``: the dense two-stream segmenter (:mod:`deepfusenet.training.segment_stage`) on a
+   scene dataset, split by scene -> ``segmenter.keras``; its threshold (chosen on the validation
+   scenes), crop, modality dropout, precision and split go into ``run.json``. It needs none of
+   the patch stages (``--stages segment`` runs alone).
 
 Every fit checkpoints after each epoch (:mod:`deepfusenet.training.checkpointing`); ``resume=True``
 skips finished stages and continues an unfinished one from its last finished epoch.
@@ -75,11 +79,13 @@ from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
 from deepfusenet.training.run_folder import RunFolder, read_json, write_json
-from deepfusenet.training.run_info import RUN_FILE, RunInfo
+from deepfusenet.training.run_info import RUN_FILE, SEGMENT_FIELDS, RunInfo
 from deepfusenet.training.strategy import make_strategy
 from preprocessing import image_io
 
-STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
+STAGES = ("bottleneck", "autoencoder", "finetune", "fuse", "segment")
+# the stages of the window classifier; TrainConfig's default (train.py's default adds segment)
+PATCH_STAGES = STAGES[:4]
 PRECISIONS = ("fp32", "bf16")
 # checkpoint names of each stage (removed once the stage is finished)
 STAGE_MODELS = {
@@ -87,11 +93,37 @@ STAGE_MODELS = {
     "autoencoder": ["autoencoder_visual", "autoencoder_thermal", "safe_cnn"],
     "finetune": ["finetune_visual", "finetune_thermal"],
     "fuse": ["fusion_head"],
+    "segment": ["segmenter"],
 }
-DEFAULT_EPOCHS = {"bottleneck": 10, "autoencoder": 20, "safe_cnn": 20, "finetune": 4, "fuse": 10}
+DEFAULT_EPOCHS = {
+    "bottleneck": 10,
+    "autoencoder": 20,
+    "safe_cnn": 20,
+    "finetune": 4,
+    "fuse": 10,
+    "segment": 8,
+}
 NON_VEGETATION = "non_vegetation"
 # settings a resumed run must share with the run it continues
-RESUME_INVARIANTS = ("image_size", "backbone", "weights", "precision", "seed", "augmented_copies")
+RESUME_INVARIANTS = (
+    "image_size",
+    "backbone",
+    "weights",
+    "precision",
+    "seed",
+    "augmented_copies",
+    "segment_scenes",
+    "segment_split",
+    "crop",
+    "segment_batch_size",
+    "segment_steps",
+    "encoder_blocks",
+    "freeze_blocks",
+    "modality_dropout",
+    "segment_precision",
+)
+# files a finished stage no longer needs (beside its checkpoints)
+STAGE_LEFTOVERS = {"segment": ["segmenter_best.keras"]}
 # the manifest deepfusenet.scenes.scene_patches.build_patches writes into a scene-built dataset
 PATCHES_MANIFEST = "patches.json"
 
@@ -102,7 +134,7 @@ class TrainConfig:
 
     data: str
     out: str
-    stages: list[str] = field(default_factory=lambda: list(STAGES))
+    stages: list[str] = field(default_factory=lambda: list(PATCH_STAGES))
     epochs: dict[str, int] = field(default_factory=lambda: dict(DEFAULT_EPOCHS))
     batch_size: int = 16
     image_size: int = 224
@@ -120,6 +152,16 @@ class TrainConfig:
     code_input_size: int = 64
     deterministic: bool = True
     verbose: int = 2
+    # the segment stage (deepfusenet.training.segment_stage.SegmentConfig)
+    segment_scenes: str | None = None
+    segment_split: str | None = None
+    crop: int = 128
+    segment_batch_size: int = 8
+    segment_steps: int = 25
+    encoder_blocks: int = 3
+    freeze_blocks: int = 2
+    modality_dropout: float = 0.0
+    segment_precision: str = "bf16"
 
 
 class RunError(ValueError):
@@ -177,6 +219,57 @@ def dataset_label_region(data: str | Path) -> int | None:
     return None if region is None or region == window else region
 
 
+def default_scene_split(names: list[str]) -> str:
+    """The segment stage's split when ``--split`` is not given: by scene layout, the last ones test.
+
+    Scenes are grouped by their number (the last run of digits of the name, so the day and the
+    night rendering of one plants18 layout, ``scene_007_day`` and ``scene_007_night``, stay in one
+    split); the last eighth of the numbers (at least one) is ``test``, the eighth before it
+    ``val``, the rest ``train``. Scenes are named in the spec, so numbers shared by several scenes
+    are no problem for :func:`deepfusenet.scenes.scene_patches.parse_split_spec`.
+
+    Parameters
+    ----------
+    names : the scene names (:func:`preprocessing.scene_io.discover_scenes`)
+
+    Returns
+    -------
+    str : a ``--split`` spec of scene names, ``train:a,b,...,val:...,test:...``
+
+    Raises
+    ------
+    RunError
+        Fewer than 3 scene numbers (a split needs train, val and test scenes), or names without a
+        number.
+
+    Examples
+    --------
+    >>> default_scene_split([f"scene_{i:03d}_{t}" for i in range(3) for t in ("day", "night")])
+    'train:scene_000_day,scene_000_night,val:scene_001_day,scene_001_night,test:scene_002_day,scene_002_night'
+    """
+    from deepfusenet.scenes.scene_patches import scene_numbers
+
+    numbers = scene_numbers(names)
+    unnumbered = sorted(set(names) - set(numbers))
+    layouts = sorted(set(numbers.values()))
+    if unnumbered or len(layouts) < 3:
+        raise RunError(
+            f"the segment stage's default split needs >= 3 numbered scenes; got {len(layouts)} "
+            f"numbers{f' and scenes without one {unnumbered[:3]}' if unnumbered else ''}; pass "
+            "--split train:...,val:...,test:... (scene numbers, ranges or names)"
+        )
+    held_out = max(1, round(len(layouts) / 8))
+    parts = {
+        "train": layouts[: -2 * held_out],
+        "val": layouts[-2 * held_out : -held_out],
+        "test": layouts[-held_out:],
+    }
+    return ",".join(
+        f"{split}:" + ",".join(sorted(name for name in numbers if numbers[name] in members))
+        for split, members in parts.items()
+    )
+
+
 def configure_precision(precision: str) -> None:
     """Set the global Keras dtype policy: ``float32`` or ``mixed_bfloat16``."""
     if precision not in PRECISIONS:
@@ -217,8 +310,58 @@ class Training:
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
         self.history = read_json(self.run.root / "history.json", {}) if config.resume else {}
+        # run.json's segment_* facts, set once the segment stage has finished
+        self.segment_facts: dict = {}
+        self.segment_names = self._segment_split() if "segment" in self.stages else None
 
     # ----------------------------------------------------------------------------- set-up
+    def _segment_split(self) -> dict[str, list[str]]:
+        """The segment stage's scenes per split, checked before any stage runs."""
+        from deepfusenet.scenes.scene_patches import parse_split_spec
+        from preprocessing.scene_io import SceneError, discover_scenes
+
+        config = self.config
+        if self.backbone != "vgg16":
+            raise RunError(
+                f"--backbone {self.backbone}: the segment stage's encoders are VGG16; use "
+                "--backbone vgg16 or leave segment out of --stages"
+            )
+        if config.segment_precision not in PRECISIONS:
+            raise RunError(
+                f"--segment-precision {config.segment_precision!r}: expected one of {PRECISIONS}"
+            )
+        if config.segment_scenes is None:
+            raise RunError("the segment stage needs --segment-scenes DIR (visual/, ir/, masks/)")
+        sizes = {
+            "--crop": config.crop,
+            "--segment-batch-size": config.segment_batch_size,
+            "--segment-steps": config.segment_steps,
+        }
+        bad = {option: value for option, value in sizes.items() if int(value) < 1}
+        if bad or not 0.0 <= float(config.modality_dropout) <= 1.0:
+            raise RunError(
+                f"segment options {bad or {'--modality-dropout': config.modality_dropout}}: "
+                "--crop, --segment-batch-size and --segment-steps must be positive, "
+                "--modality-dropout in [0, 1]"
+            )
+        try:
+            names = [scene.name for scene in discover_scenes(config.segment_scenes)]
+        except SceneError as error:
+            raise RunError(
+                f"the segment stage: {error}; pass --segment-scenes DIR, or --stages without "
+                "segment"
+            ) from None
+        spec = config.segment_split or default_scene_split(names)
+        chosen = parse_split_spec(spec, names)
+        missing = [split for split in ("train", "val", "test") if not chosen.get(split)]
+        if missing:
+            raise RunError(
+                f"--split {spec!r} selects no {'/'.join(missing)} scenes of "
+                f"{config.segment_scenes}; the segment stage trains on train, chooses its "
+                "threshold on val and reports test"
+            )
+        return {split: chosen[split] for split in ("train", "val", "test")}
+
     def _vegetation_classes(self, requested: list[str] | None) -> list[str]:
         if requested is None:
             return [name for name in self.classes if name != NON_VEGETATION]
@@ -244,6 +387,12 @@ class Training:
             }
             if (root / RUN_FILE).is_file():
                 old_run = RunInfo.read(root / RUN_FILE)
+                if self.run.stage_done("segment"):
+                    self.segment_facts = {
+                        name: getattr(old_run, name)
+                        for name in SEGMENT_FIELDS
+                        if getattr(old_run, name) is not None
+                    }
                 if old_run.data_fingerprint not in (None, self.data_fingerprint):
                     changed["data_fingerprint"] = (old_run.data_fingerprint, self.data_fingerprint)
             if changed:
@@ -276,6 +425,7 @@ class Training:
             stages=tuple(self.stages),
             keras_version=keras.__version__,
             label_region=self.label_region,
+            **self.segment_facts,
         )
 
     def conv_base(self, stream: str) -> keras.Model:
@@ -657,6 +807,60 @@ class Training:
         )
         self.record("deepfusenet", probabilities, self.labels("test"), history)
 
+    def segment_stage(self) -> None:
+        """The dense segmenter on the scenes (:func:`~deepfusenet.training.segment_stage.train_segmenter`).
+
+        ``segmenter.keras``, its curves and overlays in ``plots/``; ``metrics.json["segmenter"]``:
+        pooled test counts and TPR/FPR/precision/IoU/F1/FP-TP at the threshold chosen on val,
+        per-frame metrics and the stage's seconds; ``history.json["segmenter"]``; the threshold,
+        crop, modality dropout, precision, scenes and split in ``run.json``.
+        """
+        from deepfusenet.training.segment_stage import SegmentConfig, train_segmenter
+
+        config = self.config
+        names = self.segment_names
+        spec = ",".join(f"{split}:" + ",".join(names[split]) for split in names)
+        result = train_segmenter(
+            SegmentConfig(
+                scenes=Path(config.segment_scenes),
+                out=self.run.root,
+                split=spec,
+                weights=self.weights,
+                encoder_blocks=config.encoder_blocks,
+                freeze_blocks=config.freeze_blocks,
+                crop=config.crop,
+                batch_size=config.segment_batch_size,
+                epochs=self.epochs("segment"),
+                steps_per_epoch=config.segment_steps,
+                modality_dropout=config.modality_dropout,
+                precision=config.segment_precision,
+                resume=config.resume,
+                seed=config.seed,
+            ),
+            log=self.log,
+        )
+        threshold = result["threshold"]
+        self.metrics["segmenter"] = {
+            **result["test"],
+            "threshold": threshold["threshold"],
+            "val_iou": threshold["iou"],
+            "test_frames": len(result["test_per_image"]),
+            "per_image": result["test_per_image"],
+            "seconds": result["timings"],
+        }
+        self.history["segmenter"] = result["history"]
+        write_json(self.run.root / "metrics.json", self.metrics)
+        write_json(self.run.root / "history.json", self.history)
+        self.segment_facts = {
+            "segment_threshold": float(threshold["threshold"]),
+            "segment_crop": int(config.crop),
+            "segment_modality_dropout": float(config.modality_dropout),
+            "segment_precision": config.segment_precision,
+            "segment_scenes": str(Path(config.segment_scenes).resolve()),
+            "segment_split": names,
+        }
+        self.run_info().write(self.run.root / RUN_FILE)
+
     # ----------------------------------------------------------------------------- driver
     def run_all(self) -> dict:
         """Run the requested stages in order; returns the metrics of the run."""
@@ -666,6 +870,7 @@ class Training:
             "autoencoder": self.autoencoder_stage,
             "finetune": self.finetune_stage,
             "fuse": self.fuse_stage,
+            "segment": self.segment_stage,
         }
         for stage in self.stages:
             if self.config.resume and self.run.stage_done(stage):
@@ -677,6 +882,8 @@ class Training:
                 methods[stage]()
             self.run.mark_stage_done(stage)
             self.run.remove_checkpoints(STAGE_MODELS[stage])
+            for name in STAGE_LEFTOVERS.get(stage, []):
+                (self.run.root / name).unlink(missing_ok=True)
             timing = self.run.update_json("timing.json", {stage: time.perf_counter() - started})
             self.log(f"stage {stage}: finished in {timing[stage]:.1f} s")
         return self.metrics

@@ -40,6 +40,41 @@ def test_round_trip_through_the_file(tmp_path):
     assert written["label_region"] == 12 and written["stages"] == OLD_RUN["stages"]
 
 
+SEGMENT = {
+    "segment_threshold": 0.55,
+    "segment_crop": 128,
+    "segment_modality_dropout": 0.25,
+    "segment_precision": "bf16",
+    "segment_scenes": "/data/plants18/scenes",
+    "segment_split": {"train": ["scene_000_day"], "val": ["scene_001_day"], "test": ["s2"]},
+}
+
+
+def test_segment_fields_round_trip_and_are_absent_without_a_segmenter(tmp_path):
+    run = RunInfo.from_dict({**OLD_RUN, **SEGMENT})
+    written = json.loads(run.write(tmp_path / "run.json").read_text())
+    assert {key: written[key] for key in SEGMENT} == SEGMENT
+    assert RunInfo.read(tmp_path / "run.json") == run
+    plain = json.loads(RunInfo.from_dict(OLD_RUN).write(tmp_path / "plain.json").read_text())
+    assert not any(key.startswith("segment_") for key in plain)
+    assert RunInfo.read(tmp_path / "plain.json").segment_threshold is None
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"segment_threshold": 1.5}, "segment_threshold must be a number in"),
+        ({"segment_threshold": "0.5"}, "segment_threshold must be a number"),
+        ({"segment_crop": 0}, "segment_crop must be a positive"),
+        ({"segment_split": {"holdout": ["a"]}}, "segment_split must map train/val/test"),
+    ],
+)
+def test_bad_segment_fields_are_refused_naming_the_file(tmp_path, change, message):
+    (tmp_path / "run.json").write_text(json.dumps({**OLD_RUN, **SEGMENT, **change}))
+    with pytest.raises(RunInfoError, match=f"run.json: {message}"):
+        RunInfo.read(tmp_path / "run.json")
+
+
 def test_a_file_without_format_version_is_version_1(tmp_path):
     (tmp_path / "run.json").write_text(json.dumps(OLD_RUN))
     run = RunInfo.read(tmp_path / "run.json")
