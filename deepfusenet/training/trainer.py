@@ -105,13 +105,9 @@ DEFAULT_EPOCHS = {
 }
 NON_VEGETATION = "non_vegetation"
 # settings a resumed run must share with the run it continues
-RESUME_INVARIANTS = (
-    "image_size",
-    "backbone",
-    "weights",
-    "precision",
-    "seed",
-    "augmented_copies",
+RESUME_INVARIANTS = ("image_size", "backbone", "weights", "precision", "seed", "augmented_copies")
+# ... and, when the run has the segment stage, these
+SEGMENT_RESUME_INVARIANTS = (
     "segment_scenes",
     "segment_split",
     "crop",
@@ -380,9 +376,12 @@ class Training:
             previous = read_json(root / "args.json")
             if previous is None:
                 raise RunError(f"--resume: {root} holds no args.json; it is not a train.py run")
+            invariants = RESUME_INVARIANTS
+            if "segment" in self.stages:
+                invariants += SEGMENT_RESUME_INVARIANTS
             changed = {
                 key: (previous.get(key), getattr(self.config, key))
-                for key in RESUME_INVARIANTS
+                for key in invariants
                 if previous.get(key) != getattr(self.config, key)
             }
             if (root / RUN_FILE).is_file():
