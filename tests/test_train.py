@@ -147,7 +147,9 @@ def test_help_lists_the_options(capsys):
     text = capsys.readouterr().out
     for option in ("--data", "--out", "--stages", "--epochs", "--batch-size", "--image-size",
                    "--weights", "--backbone", "--precision", "--seed", "--resume",
-                   "--vegetation-classes", "--strategy", "--check-data", "--compare"):  # fmt: skip
+                   "--vegetation-classes", "--strategy", "--check-data", "--compare",
+                   "--segment-scenes", "--split", "--crop", "--modality-dropout",
+                   "--segment-epochs", "--encoder-blocks", "--freeze-blocks"):  # fmt: skip
         assert option in text
     assert keras.__version__
 

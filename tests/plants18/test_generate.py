@@ -97,6 +97,28 @@ def test_changing_one_count_leaves_the_other_images_alone(tmp_path):
     assert {k: v for k, v in b.items() if "/train/" not in k or "_0000_" in k} == a
 
 
+def test_the_default_sample_is_day_and_night_and_its_day_images_are_the_day_only_ones(tmp_path):
+    import inspect
+
+    from plants18.__main__ import build_parser
+
+    defaults = inspect.signature(generate_sample).parameters
+    assert (defaults["n_scenes"].default, defaults["time_of_day"].default) == (16, "both")
+    cli = build_parser().parse_args([])
+    assert (cli.scenes, cli.time_of_day) == (16, "both")
+    small = {"patch_size": 16, "train": 2, "val": 1, "test": 1, "n_scenes": 2,
+             "scene_shape": (32, 64), "n_donuts": 1}  # fmt: skip
+    day = _digest(generate_sample(tmp_path / "day", time_of_day="day", **small))
+    both = _digest(generate_sample(tmp_path / "both", time_of_day="both", **small))
+    shared = set(day) & set(both) - {"omni/geometry.json"}
+    assert {k: both[k] for k in shared} == {k: day[k] for k in shared}  # byte-identical
+    day_scenes = {k for k in day if k.startswith(("scenes/", "omni/")) and k.endswith(".png")}
+    assert day_scenes <= shared and any(k.startswith("images/") for k in shared)
+    assert {k.replace("_night", "_day") for k in both if k.startswith("scenes/")} == {
+        k for k in day if k.startswith("scenes/")
+    }
+
+
 def test_manifest_records_options(tiny_sample):
     manifest = json.loads((tiny_sample / MANIFEST_NAME).read_text())
     options = manifest["options"]
