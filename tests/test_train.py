@@ -239,6 +239,12 @@ def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, mo
              "thermal": np.zeros((1, 20, 36, 3), "float32")}  # fmt: skip
     assert model.predict(frame, verbose=0).shape == (1, 20, 36, 1)
 
+    # resuming a finished run skips the stage and keeps run.json's segmenter facts
+    capsys.readouterr()
+    assert train.main([*args, "--resume"]) == 0
+    assert "stage segment: already finished" in capsys.readouterr().out
+    assert json.loads((out / "run.json").read_text()) == run
+
 
 def test_segment_stage_refuses_missing_scenes_before_training(tiny_sample, tmp_path, capsys):
     code = train.main(["--data", str(tiny_sample), "--out", str(tmp_path / "r"), *TINY])
