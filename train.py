@@ -229,7 +229,9 @@ def config_from_args(args: argparse.Namespace):
         data = ensure_sample()
     else:
         data = args.data
-    scenes = args.segment_scenes if args.segment_scenes is not None else Path(data) / "scenes"
+    scenes = args.segment_scenes
+    if scenes is None and "segment" in args.stages:
+        scenes = Path(data) / "scenes"
     epochs = {
         name: (args.epochs if args.epochs is not None else getattr(args, f"{name}_epochs"))
         for name in EPOCH_OPTIONS
@@ -256,7 +258,7 @@ def config_from_args(args: argparse.Namespace):
         code_input_size=args.code_input_size,
         deterministic=not args.no_deterministic,
         verbose=0 if args.quiet else 2,
-        segment_scenes=str(scenes),
+        segment_scenes=str(scenes) if scenes is not None else None,
         segment_split=args.split,
         crop=args.crop,
         segment_batch_size=args.segment_batch_size,
