@@ -95,8 +95,8 @@ def segmenter_info_from_run(
     Parameters
     ----------
     run : the run's ``run.json``; it must hold ``segment_threshold`` (the operating threshold
-        the segment stage chose on the validation scenes); ``modality_dropout`` (the training
-        probability) is recorded when present
+        the segment stage chose on the validation scenes); ``segment_modality_dropout`` (the
+        training probability) is recorded when present
     channels : the output's channels: 1 (sigmoid vegetation probability) or ``len(run.classes)``
         (softmax over the classes)
     output : the ONNX output name (``vegetation`` or ``classes``)
@@ -106,7 +106,8 @@ def segmenter_info_from_run(
     -------
     ModelInfo
         ``model_kind`` ``segmenter``, inputs ``visual`` and ``thermal`` of any size,
-        ``image_size`` the run's training crop, ``dense_output``, ``threshold``,
+        ``image_size`` the run's ``image_size`` (a segmenter takes any frame size; its training
+        crop is kept as ``extra['training_crop']``), ``dense_output``, ``threshold``,
         ``missing_stream_pixel`` (:func:`deepfusenet.data.modality_dropout.missing_stream_frame`:
         the pixel modality dropout wrote, stored as numbers so the runtime needs no TensorFlow)
         and ``modality_dropout``.
@@ -119,7 +120,7 @@ def segmenter_info_from_run(
     """
     from deepfusenet.data.modality_dropout import missing_stream_frame
 
-    threshold = getattr(run, "segment_threshold", None)
+    threshold = run.segment_threshold
     if threshold is None:
         raise ValueError(
             f"{source} has no 'segment_threshold': the segmenter's operating threshold is chosen "
@@ -135,7 +136,7 @@ def segmenter_info_from_run(
             f"the segmenter has {channels} output channels but {source} lists "
             f"{len(run.classes)} classes {list(run.classes)}; expected 1 (binary) or one per class"
         )
-    dropout = getattr(run, "modality_dropout", None)
+    dropout = run.segment_modality_dropout
     dense = {
         "dense_output": dense_output,
         "threshold": float(threshold),
@@ -151,5 +152,6 @@ def segmenter_info_from_run(
         versions=versions,
         source=source,
         dense=dense,
+        **({"training_crop": str(run.segment_crop)} if run.segment_crop else {}),
         **extra,
     )

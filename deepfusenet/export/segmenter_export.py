@@ -263,6 +263,13 @@ def _scene_frames(root: Path | None):
     return load_scene_frames(root)
 
 
+def run_split_spec(run: RunInfo) -> str | None:
+    """The segment stage's split as a spec (``train:a,b,val:c,test:d``), or None if not recorded."""
+    if not run.segment_split:
+        return None
+    return ",".join(f"{part}:" + ",".join(names) for part, names in run.segment_split.items())
+
+
 def collect_segment_samples(
     root: Path | None, split: str | None, options: exporter.ExportOptions, crop: int
 ) -> SegmentSamples:
@@ -366,9 +373,9 @@ def export_segmenter(
         source_model=options.model.name,
         opset=str(options.opset),
     )
-    split = options.split or getattr(run, "split", None)
-    root = exporter.dataset_root(run, run_path, options.data)
-    samples = collect_segment_samples(root, split, options, crop=run.image_size)
+    split = options.split or run_split_spec(run)
+    root = options.data or (Path(run.segment_scenes) if run.segment_scenes else None)
+    samples = collect_segment_samples(root, split, options, crop=run.segment_crop or run.image_size)
     staged: list[exporter.Staged] = []
     try:
         proto = segmenter_to_onnx(model, opset=options.opset, source=str(options.model))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -12,7 +11,6 @@ from deepfusenet.export import exporter, segmenter_export
 from deepfusenet.export.exporter import ExportOptions, VerificationError
 from deepfusenet.export.segmenter_export import MAX_IOU_DROP, int8_decision
 from deepfusenet.runtime.onnx_metadata import read_metadata
-from deepfusenet.training.run_info import RunInfo
 
 RUN = {
     "classes": ["soil", "vegetation"],
@@ -21,14 +19,6 @@ RUN = {
     "weights": "none",
     "backbone": "vgg16",
 }
-
-
-@dataclass(frozen=True)
-class SegmentRunInfo(RunInfo):
-    """run.json with the segment stage's keys (the ``seg-train`` helper adds them to RunInfo)."""
-
-    segment_threshold: float | None = None
-    modality_dropout: float | None = None
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +41,7 @@ def test_export_has_dynamic_frames_parity_at_two_sizes_and_metadata(
     import onnx
     import onnxruntime
 
-    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
-    _run_json(tiny_segmenter.parent, segment_threshold=0.35, modality_dropout=0.2)
+    _run_json(tiny_segmenter.parent, segment_threshold=0.35, segment_modality_dropout=0.2)
     out = tmp_path / "segmenter.onnx"
     written = exporter.run_export(ExportOptions(model=tiny_segmenter, out=out))
     assert written == [out]
@@ -79,7 +68,6 @@ def test_export_has_dynamic_frames_parity_at_two_sizes_and_metadata(
 
 
 def test_export_refuses_a_run_without_a_threshold(tiny_segmenter, tmp_path, monkeypatch):
-    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
     _run_json(tiny_segmenter.parent)
     out = tmp_path / "segmenter.onnx"
     with pytest.raises(ValueError, match="no 'segment_threshold'.*segment stage"):
@@ -90,7 +78,6 @@ def test_export_refuses_a_run_without_a_threshold(tiny_segmenter, tmp_path, monk
 def test_int8_without_the_runs_scenes_is_refused_and_nothing_kept(
     tiny_segmenter, tmp_path, monkeypatch
 ):
-    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
     _run_json(tiny_segmenter.parent, segment_threshold=0.5)
     out = tmp_path / "segmenter.onnx"
     with pytest.raises(VerificationError, match="int8 needs training crops"):
@@ -99,7 +86,6 @@ def test_int8_without_the_runs_scenes_is_refused_and_nothing_kept(
 
 
 def test_parity_beyond_tolerance_keeps_nothing(tiny_segmenter, tmp_path, monkeypatch):
-    monkeypatch.setattr(exporter, "RunInfo", SegmentRunInfo)
     _run_json(tiny_segmenter.parent, segment_threshold=0.5)
     out = tmp_path / "segmenter.onnx"
     with pytest.raises(VerificationError, match="differs from Keras"):
