@@ -3,6 +3,7 @@
     python -m preprocessing --visual DIR --ir DIR [--masks DIR] --out DIR
         [--methods mndvi,thermal,trf,trf_union,trf_genetic] [--resize-ir]
         [--time-of-day day|night|auto] [--thermal-classes 2|3] [--max-histograms N]
+        [--fit-thresholds-on TRAIN_SCENES]
 
 Writes, under ``--out``:
 
@@ -11,6 +12,9 @@ Writes, under ``--out``:
   vegetation (with masks: the frame dimmed, green = true positive, red = false positive, blue =
   missed vegetation; :func:`preprocessing.scene_io.overlay`);
 - ``thresholds.json``: per image, the thresholds each method used, and the day/night polarity;
+  with ``--fit-thresholds-on DIR`` also ``fitted_thresholds`` (the NDVI and DVI thresholds of
+  highest pooled IoU on the scenes of DIR, :mod:`preprocessing.threshold_fit`, and DIR itself),
+  applied as the methods ``ndvi_fitted`` and ``dvi_fitted`` (recorded in ``metrics.json`` too);
 - with ``--masks``: ``metrics.json`` (per method: pooled ``tpr``, ``fpr``, ``precision``,
   ``iou``, ``f1``, ``fp_tp`` and counts, and the same per image; undefined ratios are null) and
   ``plots/roc.png`` (ROC over each method's threshold, pooled pixels);
@@ -37,6 +41,7 @@ from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts,
 from preprocessing.plots import plot_histograms, plot_roc
 from preprocessing.scene_io import LoadedScene, load_scene, overlay, pair_scene_folders, write_png
 from preprocessing.thermal import thermal_region
+from preprocessing.threshold_fit import DVI_GRID, NDVI_GRID, fit_index_thresholds, index_score
 from preprocessing.trf import TrfResult, fuse_masks, trf_details
 
 INDEX_THRESHOLDS = np.linspace(-1.0, 1.0, 201)
@@ -98,13 +103,28 @@ def _trf_genetic(details: TrfResult, scene: LoadedScene, options: dict) -> Metho
     return _trf_output(genetic)
 
 
+def _fitted(index: str, threshold: float) -> Callable[[TrfResult, LoadedScene, dict], MethodOutput]:
+    def method(_: TrfResult, scene: LoadedScene, __: dict) -> MethodOutput:
+        score = index_score(index, scene.visual, scene.ir)
+        return MethodOutput(score > threshold, score, {index: threshold})
+
+    return method
+
+
+def _needs_fit(_: TrfResult, __: LoadedScene, ___: dict) -> MethodOutput:
+    raise ValueError("the fitted methods need --fit-thresholds-on TRAIN_SCENES")
+
+
 METHODS: dict[str, tuple[Callable[[TrfResult, LoadedScene, dict], MethodOutput], np.ndarray]] = {
     "mndvi": (_mndvi, INDEX_THRESHOLDS),
     "thermal": (_thermal, THERMAL_THRESHOLDS),
     "trf": (_trf, INDEX_THRESHOLDS),
     "trf_union": (_trf_union, INDEX_THRESHOLDS),
     "trf_genetic": (_trf_genetic, INDEX_THRESHOLDS),
+    "ndvi_fitted": (_needs_fit, NDVI_GRID),  # bound to the fitted threshold in run()
+    "dvi_fitted": (_needs_fit, DVI_GRID),
 }
+FITTED_METHODS = ("ndvi_fitted", "dvi_fitted")
 
 
 def parse_methods(text: str) -> list[str]:
@@ -169,6 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="3 (default): sky / vegetation / warm ground by day (frames that see the sky); "
         "2: cool / warm (frames of the ground alone)",
     )
+    method.add_argument(
+        "--fit-thresholds-on",
+        type=Path,
+        metavar="TRAIN_SCENES",
+        help="scene folder with masks (visual/, ir/, masks/): adds ndvi_fitted and dvi_fitted, "
+        "NDVI and DVI thresholded where their pooled IoU on those scenes is highest",
+    )
     output = parser.add_argument_group("outputs")
     output.add_argument("--out", type=Path, required=True, help="output folder")
     output.add_argument(
@@ -181,6 +208,17 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> dict:
     """Process the scene folders as the parsed arguments say; return the metrics dict (or {})."""
     methods = parse_methods(args.methods)
+    functions = {name: METHODS[name][0] for name in methods}
+    fitted = None
+    if args.fit_thresholds_on is not None:
+        fitted = fit_index_thresholds(args.fit_thresholds_on)
+        methods += [name for name in FITTED_METHODS if name not in methods]
+        for index, fit in fitted["indices"].items():
+            functions[f"{index}_fitted"] = _fitted(index, fit["threshold"])
+    elif set(methods) & set(FITTED_METHODS):
+        raise ValueError(
+            f"--methods {args.methods!r} names fitted methods; add --fit-thresholds-on TRAIN_SCENES"
+        )
     scenes = pair_scene_folders(args.visual, args.ir, args.masks)
     out: Path = args.out
     options = {"time_of_day": args.time_of_day, "thermal_classes": args.thermal_classes}
@@ -197,7 +235,7 @@ def run(args: argparse.Namespace) -> dict:
             raise ValueError(f"scene {scene.name!r} ({scene_files.visual}): {error}") from error
         record = {"time_of_day": details.time_of_day}
         for name in methods:
-            function, roc_thresholds = METHODS[name]
+            function, roc_thresholds = functions[name], METHODS[name][1]
             result = function(details, scene, options)
             write_png(
                 out / "masks" / name / f"{scene.name}.png", result.mask.astype(np.uint8) * 255
@@ -233,14 +271,16 @@ def run(args: argparse.Namespace) -> dict:
             elapsed = time.perf_counter() - started
             print(f"[{number}/{len(scenes)}] {scene.name} ({elapsed:.1f} s)", file=sys.stderr)
     seconds = time.perf_counter() - started
-    write_json(
-        out / "thresholds.json",
-        {"seconds": seconds, "n_images": len(scenes), "images": thresholds_record},
-    )
+    summary = {"seconds": seconds, "n_images": len(scenes), "images": thresholds_record}
+    if fitted:
+        summary["fitted_thresholds"] = fitted
+    write_json(out / "thresholds.json", summary)
     if not truths:
         return {}
     names = [scene.name for scene in scenes]
     metrics: dict = {"n_images": len(scenes), "seconds": seconds, "methods": {}}
+    if fitted:
+        metrics["fitted_thresholds"] = fitted
     curves, points = {}, {}
     for name in methods:
         pooled = pooled_metrics(masks[name], truths)

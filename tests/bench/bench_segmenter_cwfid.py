@@ -20,8 +20,9 @@ Rows, all pooled over the full test frames 018-020, on the same pixels:
   chosen on val (015-017);
 - NDVI > 0.3 (fixed);
 - NDVI > Otsu's threshold of each frame's NDVI (automatic);
-- DVI = (NIR - red) / 255 > t with t FITTED ON THE TRAINING SCENES 001-014 (the value of highest
-  pooled IoU over every 1/255 step), the strongest simple baseline.
+- NDVI > t and DVI = (NIR - red) / 255 > t with t FITTED ON THE TRAINING SCENES 001-014
+  (:func:`preprocessing.threshold_fit.fit_threshold`: the value of highest pooled IoU over a
+  grid, every 0.005 for NDVI, every 1/255 step for DVI); DVI is the strongest simple baseline.
 
 The weights are named in the output: the default file is VGG16 from HED edge detection on
 BSDS500, NOT ImageNet. Not collected by pytest (opt-in benchmark).
@@ -52,7 +53,8 @@ from deepfusenet.training.segment_stage import SegmentConfig, train_segmenter  #
 from preprocessing import metrics  # noqa: E402
 from preprocessing.atomic_io import write_json_atomic  # noqa: E402
 from preprocessing.indices import dvi, ndvi  # noqa: E402
-from preprocessing.thermal import otsu_threshold  # noqa: E402
+from preprocessing.thermal import threshold_otsu  # noqa: E402
+from preprocessing.threshold_fit import FITTED_INDICES, fit_threshold  # noqa: E402
 
 NDVI_FIXED = 0.3
 
@@ -62,27 +64,16 @@ def bands(frame: SceneFrames) -> tuple[np.ndarray, np.ndarray]:
     return frame.visual[..., 0], np.round(frame.thermal[..., 0]).astype(np.uint8)
 
 
-def fit_dvi_threshold(frames: list[SceneFrames]) -> tuple[float, float]:
-    """The DVI threshold of highest pooled IoU on ``frames`` over every 1/255 step, and that IoU.
+def fit_index_threshold(name: str, frames: list[SceneFrames]) -> tuple[float, float]:
+    """The ``name`` (ndvi|dvi) threshold of highest pooled IoU on ``frames``, and that IoU.
 
-    DVI of 8-bit bands is ``k / 255`` for an integer k in [-255, 255]; ``dvi > (k + 0.5) / 255``
-    for every k is scored at once from the histograms of vegetation and soil pixels.
+    :func:`preprocessing.threshold_fit.fit_threshold` over its grid (DVI: every 1/255 step).
     """
-    vegetation = np.zeros(511, np.int64)
-    soil = np.zeros(511, np.int64)
-    for frame in frames:
-        red, nir = bands(frame)
-        levels = nir.astype(np.int64) - red.astype(np.int64) + 255
-        truth = frame.mask != 0
-        vegetation += np.bincount(levels[truth], minlength=511)
-        soil += np.bincount(levels[~truth], minlength=511)
-    # threshold between level k and k + 1: predicted vegetation = levels > k
-    tp = vegetation[::-1].cumsum()[::-1][1:]
-    fp = soil[::-1].cumsum()[::-1][1:]
-    fn = vegetation.sum() - tp
-    iou = tp / np.maximum(tp + fp + fn, 1)
-    best = int(np.argmax(iou))
-    return (best - 255 + 0.5) / 255.0, float(iou[best])
+    function, grid = FITTED_INDICES[name]
+    fit = fit_threshold(
+        [function(*bands(frame)) for frame in frames], [frame.mask != 0 for frame in frames], grid
+    )
+    return fit.threshold, fit.iou
 
 
 def score(preds: list[np.ndarray], frames: list[SceneFrames]) -> dict[str, float]:
@@ -94,13 +85,13 @@ def baselines(split: dict[str, list[SceneFrames]]) -> dict[str, dict]:
     index = [ndvi(*bands(frame)) for frame in test]
     rows = {
         f"NDVI > {NDVI_FIXED} (fixed)": score([v > NDVI_FIXED for v in index], test),
-        "NDVI > Otsu per frame (auto)": score([v > otsu_threshold(v) for v in index], test),
+        "NDVI > Otsu per frame (auto)": score([v > threshold_otsu(v) for v in index], test),
     }
-    threshold, train_iou = fit_dvi_threshold(split["train"])
-    preds = [dvi(*bands(frame)) > threshold for frame in test]
-    rows[f"DVI > {threshold:.4f} (fitted on train 001-014, train IoU {train_iou:.4f})"] = score(
-        preds, test
-    )
+    for name, function in (("NDVI", ndvi), ("DVI", dvi)):
+        threshold, train_iou = fit_index_threshold(name.lower(), split["train"])
+        preds = [function(*bands(frame)) > threshold for frame in test]
+        label = f"{name} > {threshold:.4f} (fitted on train 001-014, train IoU {train_iou:.4f})"
+        rows[label] = score(preds, test)
     return rows
 
 

@@ -97,3 +97,32 @@ def test_night_thermal_roc_never_counts_the_warm_bodies_above_the_band():
     output = _thermal(details, scene, {"thermal_classes": 3})
     assert np.all(np.isneginf(output.score[ir > 150.0]))
     np.testing.assert_array_equal(output.score[ir <= 150.0], ir[ir <= 150.0])
+
+
+def test_cli_fit_thresholds_on_training_scenes_adds_and_records_the_fitted_rows(tmp_path, capsys):
+    train = _scene_folder(tmp_path / "train")
+    root = _scene_folder(tmp_path / "in", n=1)
+    out = tmp_path / "out"
+    args = ["--visual", str(root / "visual"), "--ir", str(root / "ir"), "--out", str(out)]
+    code = main(
+        args + ["--masks", str(root / "masks"), "--methods", "mndvi", "--max-histograms", "0",
+                "--fit-thresholds-on", str(train)]
+    )  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert sorted(metrics["methods"]) == ["dvi_fitted", "mndvi", "ndvi_fitted"]
+    fitted = metrics["fitted_thresholds"]
+    assert fitted["source"] == str(train.resolve()) and fitted["scenes"] == ["s0", "s1"]
+    # leaves: red 30, IR 90 (NDVI 0.5); ground: red 140, IR 170 (NDVI 0.097); sky below 0
+    ndvi_threshold = fitted["indices"]["ndvi"]["threshold"]
+    assert 30 / 310 < ndvi_threshold < 0.5
+    assert metrics["methods"]["ndvi_fitted"]["pooled"]["iou"] == 1.0
+    thresholds = json.loads((out / "thresholds.json").read_text())
+    assert thresholds["fitted_thresholds"] == fitted
+    assert thresholds["images"]["s0"]["ndvi_fitted"] == {"ndvi": ndvi_threshold}
+    written = cv2.imread(str(out / "masks" / "dvi_fitted" / "s0.png"), cv2.IMREAD_UNCHANGED)
+    assert (written[16:40, 8:30] == 255).all() and written.sum() == 255 * 24 * 22
+    # a fitted method without training scenes is refused before anything is written
+    assert main(args[:-1] + [str(tmp_path / "o2"), "--methods", "dvi_fitted"]) == 2
+    assert "--fit-thresholds-on" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
