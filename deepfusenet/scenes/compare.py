@@ -27,9 +27,12 @@ CLI::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -37,18 +40,155 @@ import numpy as np
 
 from deepfusenet.runtime.windowed_inference import progress, resolve_label_region, resolve_windows
 from deepfusenet.scenes.scene_masks import (
+    MODEL_FILE,
     WindowClassifier,
     add_windowing_options,
     load_classifier,
     vegetation_probability_map,
 )
 from deepfusenet.training.run_folder import json_safe
-from preprocessing import indices, metrics, trf
+from preprocessing import indices, metrics, threshold_fit, trf
 from preprocessing.atomic_io import write_json_atomic, write_text_atomic
+from preprocessing.image_io import thermal_to_rgb
 from preprocessing.scene_io import discover_scenes, load_scene, overlay, write_png
 
 METRICS = metrics.METRIC_NAMES
 OVERLAY_HEIGHT = 240
+#: Camera conditions the segmenter is scored under: condition -> the stream that is down.
+STREAM_CONDITIONS = {"both": None, "thermal_missing": "thermal", "visual_missing": "visual"}
+
+
+def segmenter_inputs(
+    visual: np.ndarray, thermal: np.ndarray, missing: str | None = None
+) -> dict[str, np.ndarray]:
+    """The segmenter's inputs for one frame pair, with one stream down if ``missing`` says so.
+
+    Parameters
+    ----------
+    visual : (H, W, 3) uint8 or float 0-255 RGB
+    thermal : (H, W) float32 0-255 (the kit's thermal normalisation) or (H, W, 3)
+    missing : None, ``"visual"`` or ``"thermal"``: that stream is fed
+        :func:`deepfusenet.data.modality_dropout.missing_stream_frame`, exactly what modality
+        dropout wrote in training ("camera down")
+
+    Returns
+    -------
+    dict ``visual``, ``thermal``: (1, H, W, 3) float32 raw 0-255 pixels.
+    """
+    from deepfusenet.data.modality_dropout import missing_stream_frame
+
+    if missing not in (None, "visual", "thermal"):
+        raise ValueError(f"missing={missing!r}: expected None, 'visual' or 'thermal'")
+    thermal = np.asarray(thermal, np.float32)
+    frames = {
+        "visual": np.asarray(visual, np.float32),
+        "thermal": thermal_to_rgb(thermal) if thermal.ndim == 2 else thermal,
+    }
+    if missing is not None:
+        frames[missing] = missing_stream_frame(*frames[missing].shape[:2])
+    return {name: frame[None] for name, frame in frames.items()}
+
+
+SEGMENTER_FILE = "segmenter.keras"
+ONNX_THRESHOLD_KEY = "deepfusenet.segment_threshold"
+
+
+@dataclass
+class Segmenter:
+    """A dense segmenter, whatever its format, and its operating threshold.
+
+    Attributes
+    ----------
+    predict : callable (inputs of :func:`segmenter_inputs`) -> (H, W) float32 vegetation
+        probability
+    threshold : operating point, ``probability > threshold`` = vegetation (None: not known yet)
+    source : where the model came from (for reports)
+    threshold_source : where the threshold came from (``run.json``, ONNX metadata, ...)
+    """
+
+    predict: Callable[[dict[str, np.ndarray]], np.ndarray]
+    threshold: float | None
+    source: str
+    threshold_source: str = "unknown"
+
+
+def _run_segment_threshold(run_json: Path) -> float | None:
+    if not run_json.is_file():
+        return None
+    from deepfusenet.training.run_info import RunInfo
+
+    # getattr: ``segment_threshold`` is a run.json field of segmenter runs only
+    return getattr(RunInfo.read(run_json), "segment_threshold", None)
+
+
+def load_segmenter(path: str | Path) -> Segmenter:
+    """A segmenter from a run folder (``RUN/segmenter.keras``), a ``.keras`` or an ``.onnx`` file.
+
+    The threshold comes from the run folder's ``run.json`` (``segment_threshold``) or from the
+    ONNX metadata (``deepfusenet.segment_threshold``); None when neither has it (choose one on
+    validation scenes with :func:`choose_segmenter_threshold`).
+
+    Raises
+    ------
+    ValueError
+        The path does not exist or is of another kind (named).
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / SEGMENTER_FILE
+    if not path.is_file():
+        raise ValueError(
+            f"segmenter {path} does not exist; give a run folder with {SEGMENTER_FILE}, a .keras "
+            "or an exported .onnx segmenter"
+        )
+    if path.suffix == ".keras":
+        import deepfusenet.models.segmenter  # noqa: F401  (registers the custom layers)
+        from deepfusenet.models.model_io import load_model
+
+        model = load_model(path, compile=False)
+
+        def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
+            return np.asarray(model.predict_on_batch(inputs), np.float32)[0, ..., 0]
+
+        threshold = _run_segment_threshold(path.parent / "run.json")
+        return Segmenter(predict, threshold, str(path), f"{path.parent / 'run.json'}")
+    if path.suffix == ".onnx":
+        from deepfusenet.runtime.onnx_metadata import load_session
+
+        session = load_session(path)
+        names = sorted(item.name for item in session.get_inputs())
+        if names != ["thermal", "visual"]:
+            raise ValueError(f"ONNX segmenter {path} has inputs {names}; expected visual, thermal")
+
+        def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
+            return np.asarray(session.run(None, inputs)[0], np.float32)[0, ..., 0]
+
+        value = session.get_modelmeta().custom_metadata_map.get(ONNX_THRESHOLD_KEY)
+        threshold = None if value is None else float(value)
+        return Segmenter(predict, threshold, str(path), f"{path} metadata {ONNX_THRESHOLD_KEY}")
+    raise ValueError(f"segmenter {path} is neither a run folder, a .keras file nor an .onnx file")
+
+
+def choose_segmenter_threshold(segmenter: Segmenter, val_scenes: str | Path) -> Segmenter:
+    """``segmenter`` with the threshold of highest pooled IoU on the scenes of ``val_scenes``.
+
+    The grid and the rule are the segment stage's
+    (:func:`deepfusenet.training.segment_stage.choose_threshold`); pass validation scenes, never
+    the scenes the comparison scores.
+    """
+    from deepfusenet.training.segment_stage import choose_threshold
+
+    probabilities, truths = [], []
+    for scene in discover_scenes(val_scenes, require_masks=True):
+        loaded = load_scene(scene)
+        probabilities.append(segmenter.predict(segmenter_inputs(loaded.visual, loaded.ir)))
+        truths.append(loaded.mask)
+    chosen = choose_threshold(probabilities, truths)
+    return dataclasses.replace(
+        segmenter,
+        threshold=chosen["threshold"],
+        threshold_source=f"chosen on {Path(val_scenes).resolve()} (val pooled IoU {chosen['iou']:.4f})",
+    )
 
 
 def _spread(per_scene: list[dict]) -> dict[str, dict[str, float]]:
@@ -111,8 +251,18 @@ def best_fpr_at_tpr(roc: dict, min_tpr: float) -> dict[str, float]:
     }
 
 
+def _index_label(name: str, index_name: str, fit: dict, source: str) -> str:
+    shown = {"ndvi": index_name, "dvi": "DVI"}[name]
+    return f"{shown} > {fit['threshold']:.4f} (fitted on {source})"
+
+
+def _short_source(source: str) -> str:
+    parts = Path(source).parts
+    return "/".join(parts[-2:]) if len(parts) > 1 else source
+
+
 def compare_scenes(
-    classifier: WindowClassifier,
+    classifier: WindowClassifier | None,
     scenes_root: str | Path,
     out: str | Path,
     *,
@@ -127,12 +277,15 @@ def compare_scenes(
     fusion: str = "intersection",
     n_overlays: int = 3,
     show_progress: bool | None = None,
+    segmenter: Segmenter | None = None,
+    fitted_thresholds: dict | None = None,
 ) -> dict:
-    """Run MNDVI, TRF and DeepFuseNet on the scenes and write the comparison (module docstring).
+    """Run MNDVI, TRF, DeepFuseNet and the segmenter on the scenes and write the comparison.
 
     Parameters
     ----------
-    classifier : from :func:`deepfusenet.scenes.scene_masks.load_classifier`
+    classifier : the window classifier (:func:`deepfusenet.scenes.scene_masks.load_classifier`),
+        or None when the run has only a segmenter
     scenes_root : scene-layout folder with masks
     out : output folder
     window, stride, batch_size, label_region : DeepFuseNet windowing (see
@@ -142,6 +295,11 @@ def compare_scenes(
     index_name : what to call the index (``NDVI`` when the IR band is near-infrared)
     time_of_day, fusion : TRF settings (``day|night|auto``; ``intersection|union``)
     n_overlays : scenes drawn side by side (the first ones by name)
+    segmenter : the dense segmenter (:func:`load_segmenter`) with its threshold, or None; it is
+        scored with both streams, with the thermal stream zeroed and with the visual stream
+        zeroed (:data:`STREAM_CONDITIONS`)
+    fitted_thresholds : :func:`preprocessing.threshold_fit.fit_index_thresholds` of the training
+        scenes: adds ``ndvi_fitted`` and ``dvi_fitted`` rows; recorded in ``table.json``
 
     Returns
     -------
@@ -150,7 +308,8 @@ def compare_scenes(
     Raises
     ------
     ValueError
-        Bad scenes or settings (named).
+        Bad scenes or settings (named), neither a classifier nor a segmenter, or a segmenter
+        without a threshold.
     """
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"--threshold {threshold} must be a probability in [0, 1]")
@@ -158,13 +317,32 @@ def compare_scenes(
         raise ValueError(
             f"--fusion {fusion!r} must be intersection|union and --time-of-day {time_of_day!r} day|night|auto"
         )
-    used_window, used_stride = resolve_windows(classifier.image_size, window, stride)
+    if classifier is None and segmenter is None:
+        raise ValueError("nothing to compare: give a window classifier, a segmenter or both")
+    if segmenter is not None and (
+        segmenter.threshold is None or not 0.0 <= segmenter.threshold <= 1.0
+    ):
+        raise ValueError(
+            f"segmenter {segmenter.source} has threshold {segmenter.threshold!r} "
+            f"({segmenter.threshold_source}); pass --segment-threshold P or --segment-val-scenes "
+            "DIR (validation scenes, not the scored ones) to choose one"
+        )
+    if classifier is not None:
+        used_window, used_stride = resolve_windows(classifier.image_size, window, stride)
     scenes = discover_scenes(scenes_root, require_masks=True)
     out = Path(out)
+    fitted = (fitted_thresholds or {}).get("indices", {})
     methods = (
         ["mndvi"]
         + (["index_fixed"] if index_threshold is not None else [])
-        + ["trf", "deepfusenet"]
+        + [f"{name}_fitted" for name in fitted]
+        + ["trf"]
+        + (["deepfusenet"] if classifier is not None else [])
+        + (
+            [f"segmenter{'' if c == 'both' else '_' + c}" for c in STREAM_CONDITIONS]
+            if segmenter is not None
+            else []
+        )
     )
     labels = {
         "mndvi": f"{index_name} (automatic threshold)",
@@ -172,10 +350,19 @@ def compare_scenes(
         "trf": f"TRF ({fusion})",
         "deepfusenet": f"DeepFuseNet (p > {threshold})",
     }
+    for name, fit in fitted.items():
+        labels[f"{name}_fitted"] = _index_label(
+            name, index_name, fit, _short_source(fitted_thresholds["source"])
+        )
+    if segmenter is not None:
+        shown = f"segmenter (p > {segmenter.threshold:.2f})"
+        labels["segmenter"] = shown
+        labels["segmenter_thermal_missing"] = f"{shown}, thermal stream zeroed"
+        labels["segmenter_visual_missing"] = f"{shown}, visual stream zeroed"
     other_fusion = "union" if fusion == "intersection" else "intersection"
     preds = {m: [] for m in methods}
     seconds = {m: [] for m in methods}
-    truths, index_scores, probabilities, trf_other = [], [], [], []
+    truths, index_scores, probabilities, trf_other, segment_scores = [], [], [], [], []
     for number, scene in enumerate(progress(scenes, len(scenes), "compare", enabled=show_progress)):
         loaded = load_scene(scene)
         visual, thermal, truth = loaded.visual, loaded.ir, loaded.mask
@@ -189,6 +376,10 @@ def compare_scenes(
         if index_threshold is not None:
             preds["index_fixed"].append(score > index_threshold)
             seconds["index_fixed"].append(spent)
+        for name, fit in fitted.items():
+            value, spent = _timed(threshold_fit.index_score, name, visual, thermal)
+            preds[f"{name}_fitted"].append(value > fit["threshold"])
+            seconds[f"{name}_fitted"].append(spent)
         mask, spent = _timed(trf.trf_mask, visual, thermal, fusion=fusion, time_of_day=time_of_day)
         preds["trf"].append(np.asarray(mask, dtype=bool))
         seconds["trf"].append(spent)
@@ -198,19 +389,29 @@ def compare_scenes(
                 dtype=bool,
             )
         )
-        probability, spent = _timed(
-            vegetation_probability_map,
-            classifier,
-            visual,
-            thermal,
-            window=window,
-            stride=stride,
-            batch_size=batch_size,
-            label_region=label_region,
-        )
-        probabilities.append(probability)
-        preds["deepfusenet"].append(probability > threshold)
-        seconds["deepfusenet"].append(spent)
+        if classifier is not None:
+            probability, spent = _timed(
+                vegetation_probability_map,
+                classifier,
+                visual,
+                thermal,
+                window=window,
+                stride=stride,
+                batch_size=batch_size,
+                label_region=label_region,
+            )
+            probabilities.append(probability)
+            preds["deepfusenet"].append(probability > threshold)
+            seconds["deepfusenet"].append(spent)
+        if segmenter is not None:
+            for condition, missing in STREAM_CONDITIONS.items():
+                method = f"segmenter{'' if condition == 'both' else '_' + condition}"
+                inputs = segmenter_inputs(visual, thermal, missing)
+                probability, spent = _timed(segmenter.predict, inputs)
+                if missing is None:
+                    segment_scores.append(probability)
+                preds[method].append(probability > segmenter.threshold)
+                seconds[method].append(spent)
         if number < n_overlays:
             panels = [
                 _labelled(visual, scene.name),
@@ -235,46 +436,77 @@ def compare_scenes(
             "per_scene": {scene.name: row for scene, row in zip(scenes, per_scene, strict=True)},
             "seconds_per_frame": {"mean": float(times.mean()), "median": float(np.median(times))},
         }
+    curve_keys = ("thresholds", "tpr", "fpr", "auc")
     roc_index = metrics.roc_curve(index_scores, truths, thresholds=np.linspace(-1.0, 1.0, 401))
-    roc_deep = metrics.roc_curve(probabilities, truths, thresholds=np.linspace(0.0, 1.0, 201))
     trf_points = {
         fusion: table["trf"]["pooled"],
         other_fusion: metrics.pooled_metrics(trf_other, truths),
     }
-    deep, trf_row, mndvi_row = (table[m]["pooled"] for m in ("deepfusenet", "trf", "mndvi"))
-    baseline_fpr = min(trf_row["fpr"], mndvi_row["fpr"])
-    on_roc = best_fpr_at_tpr(roc_deep, trf_row["tpr"])
-    ordering = {
-        "claim": "DeepFuseNet has a lower FPR than MNDVI and TRF at a TPR no lower than TRF's",
-        "at_operating_point": bool(deep["tpr"] >= trf_row["tpr"] and deep["fpr"] < baseline_fpr),
-        "deepfusenet_on_roc_at_trf_tpr": on_roc,
-        "on_roc": bool(np.isfinite(on_roc["fpr"]) and on_roc["fpr"] < baseline_fpr),
-        "note": "at_operating_point uses the fixed --threshold; on_roc picks the threshold on these same scenes (an oracle choice, not a fair operating point)",
+    roc = {
+        "index": {k: roc_index[k] for k in curve_keys},
+        "trf_points": {k: {"tpr": v["tpr"], "fpr": v["fpr"]} for k, v in trf_points.items()},
     }
+    ordering = None
+    if classifier is not None:
+        roc_deep = metrics.roc_curve(probabilities, truths, thresholds=np.linspace(0.0, 1.0, 201))
+        roc["deepfusenet"] = {k: roc_deep[k] for k in curve_keys}
+        deep, trf_row, mndvi_row = (table[m]["pooled"] for m in ("deepfusenet", "trf", "mndvi"))
+        baseline_fpr = min(trf_row["fpr"], mndvi_row["fpr"])
+        on_roc = best_fpr_at_tpr(roc_deep, trf_row["tpr"])
+        ordering = {
+            "claim": "DeepFuseNet has a lower FPR than MNDVI and TRF at a TPR no lower than TRF's",
+            "at_operating_point": bool(
+                deep["tpr"] >= trf_row["tpr"] and deep["fpr"] < baseline_fpr
+            ),
+            "deepfusenet_on_roc_at_trf_tpr": on_roc,
+            "on_roc": bool(np.isfinite(on_roc["fpr"]) and on_roc["fpr"] < baseline_fpr),
+            "note": "at_operating_point uses the fixed --threshold; on_roc picks the threshold on these same scenes (an oracle choice, not a fair operating point)",
+        }
+    segmenter_check = None
+    if segmenter is not None:
+        roc_segment = metrics.roc_curve(
+            segment_scores, truths, thresholds=np.linspace(0.0, 1.0, 201)
+        )
+        roc["segmenter"] = {k: roc_segment[k] for k in curve_keys}
+        others = {m: table[m]["pooled"]["iou"] for m in methods if not m.startswith("segmenter")}
+        best_other = max(others, key=lambda m: np.nan_to_num(others[m], nan=-1.0))
+        iou = table["segmenter"]["pooled"]["iou"]
+        segmenter_check = {
+            "claim": "the segmenter's pooled IoU (both streams) is above every other method's",
+            "iou": iou,
+            "best_other": best_other,
+            "best_other_iou": others[best_other],
+            "holds": bool(iou > others[best_other]),
+        }
+    settings: dict = {}
+    if classifier is not None:
+        settings.update(window=used_window, stride=used_stride)
+    settings["threshold"] = threshold
+    if classifier is not None:
+        settings["label_region"] = resolve_label_region(
+            used_window, label_region, classifier.label_region
+        )
+    settings.update(index_threshold=index_threshold, fusion=fusion, time_of_day=time_of_day)
+    if classifier is not None:
+        settings["image_size"] = classifier.image_size
+    if segmenter is not None:
+        settings.update(
+            segment_threshold=segmenter.threshold,
+            segment_threshold_source=segmenter.threshold_source,
+        )
     result = {
         "scenes": str(Path(scenes_root).resolve()),
         "scene_names": [scene.name for scene in scenes],
-        "model": classifier.source,
-        "settings": {
-            "window": used_window,
-            "stride": used_stride,
-            "threshold": threshold,
-            "label_region": resolve_label_region(
-                used_window, label_region, classifier.label_region
-            ),
-            "index_threshold": index_threshold,
-            "fusion": fusion,
-            "time_of_day": time_of_day,
-            "image_size": classifier.image_size,
-        },
-        "methods": table,
-        "roc": {
-            "index": {k: roc_index[k] for k in ("thresholds", "tpr", "fpr", "auc")},
-            "deepfusenet": {k: roc_deep[k] for k in ("thresholds", "tpr", "fpr", "auc")},
-            "trf_points": {k: {"tpr": v["tpr"], "fpr": v["fpr"]} for k, v in trf_points.items()},
-        },
-        "ordering": ordering,
+        "model": classifier.source if classifier is not None else None,
     }
+    if segmenter is not None:
+        result["segmenter"] = segmenter.source
+    result["settings"] = settings
+    if fitted_thresholds is not None:
+        result["fitted_thresholds"] = fitted_thresholds
+    result.update(methods=table, roc=roc, ordering=ordering)
+    if segmenter_check is not None:
+        result["segmenter_check"] = segmenter_check
     write_json_atomic(out / "table.json", json_safe(result, nan_as_text=True), indent=2)
     write_text_atomic(out / "table.md", format_table(result))
     plot_roc(result, out / "roc.png", index_name=index_name)
@@ -287,8 +519,15 @@ def _percent(value: float) -> str:
 
 def format_table(result: dict) -> str:
     """Markdown: pooled metrics per method (percent, FP/TP as a ratio), per-scene mean +- std, times."""
+    models = [f"model `{result['model']}`"] if result.get("model") else []
+    if result.get("segmenter"):
+        settings = result["settings"]
+        models.append(
+            f"segmenter `{result['segmenter']}` (threshold {settings['segment_threshold']:.2f} "
+            f"from {settings['segment_threshold_source']})"
+        )
     lines = [
-        f"Scenes: {len(result['scene_names'])} from `{result['scenes']}`; model `{result['model']}`.",
+        f"Scenes: {len(result['scene_names'])} from `{result['scenes']}`; {'; '.join(models)}.",
         "Pooled over all pixels (percent; FP/TP is a ratio); per-scene mean +- std in brackets.",
         "",
         "| method | TPR | FPR | precision | IoU | F1 | FP/TP | s/frame |",
@@ -306,17 +545,38 @@ def format_table(result: dict) -> str:
                 )
         cells.append(f"{row['seconds_per_frame']['mean']:.3f}")
         lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
+    lines.append("")
+    fitted = result.get("fitted_thresholds")
+    if fitted:
+        shown = ", ".join(
+            f"{name} {fit['threshold']:.4f} (IoU {fit['iou']:.4f} there)"
+            for name, fit in fitted["indices"].items()
+        )
+        lines.append(
+            f"Fitted thresholds (highest pooled IoU on {len(fitted['scenes'])} scenes of "
+            f"`{fitted['source']}`): {shown}."
+        )
     ordering = result["ordering"]
-    on_roc = ordering["deepfusenet_on_roc_at_trf_tpr"]
-    lines += [
-        "",
-        f"Thesis ordering ({ordering['claim']}): at the operating point: "
-        f"{'holds' if ordering['at_operating_point'] else 'does not hold'}; on the ROC curve "
-        f"(threshold {on_roc['threshold']:.3f} chosen on these scenes): "
-        f"{'holds' if ordering['on_roc'] else 'does not hold'} (FPR {_percent(on_roc['fpr'])} at TPR {_percent(on_roc['tpr'])}).",
-        f"ROC AUC: index {result['roc']['index']['auc']:.4f}, DeepFuseNet {result['roc']['deepfusenet']['auc']:.4f}.",
-        "",
-    ]
+    if ordering is not None:
+        on_roc = ordering["deepfusenet_on_roc_at_trf_tpr"]
+        lines += [
+            f"Thesis ordering ({ordering['claim']}): at the operating point: "
+            f"{'holds' if ordering['at_operating_point'] else 'does not hold'}; on the ROC curve "
+            f"(threshold {on_roc['threshold']:.3f} chosen on these scenes): "
+            f"{'holds' if ordering['on_roc'] else 'does not hold'} (FPR {_percent(on_roc['fpr'])} at TPR {_percent(on_roc['tpr'])}).",
+        ]
+    check = result.get("segmenter_check")
+    if check is not None:
+        lines.append(
+            f"Segmenter IoU {_percent(check['iou'])} vs the best other method "
+            f"({result['methods'][check['best_other']]['label']}) {_percent(check['best_other_iou'])}: "
+            f"{'above' if check['holds'] else 'NOT above'}."
+        )
+    aucs = [f"index {result['roc']['index']['auc']:.4f}"]
+    for key, name in (("deepfusenet", "DeepFuseNet"), ("segmenter", "segmenter")):
+        if key in result["roc"]:
+            aucs.append(f"{name} {result['roc'][key]['auc']:.4f}")
+    lines += [f"ROC AUC: {', '.join(aucs)}.", ""]
     return "\n".join(lines)
 
 
@@ -334,14 +594,19 @@ def plot_roc(result: dict, path: Path, *, index_name: str = "MNDVI") -> None:
         [1.0, *roc["index"]["tpr"], 0.0],
         label=f"{index_name} over its threshold (AUC {roc['index']['auc']:.3f})",
     )
-    axis.plot(
-        [1.0, *roc["deepfusenet"]["fpr"], 0.0],  # the curve's ends: all pixels / no pixel detected
-        [1.0, *roc["deepfusenet"]["tpr"], 0.0],
-        label=f"DeepFuseNet over its probability (AUC {roc['deepfusenet']['auc']:.3f})",
-    )
+    for key, name in (("deepfusenet", "DeepFuseNet"), ("segmenter", "segmenter")):
+        if key not in roc:
+            continue
+        axis.plot(
+            [1.0, *roc[key]["fpr"], 0.0],  # the curve's ends: all pixels / no pixel detected
+            [1.0, *roc[key]["tpr"], 0.0],
+            label=f"{name} over its probability (AUC {roc[key]['auc']:.3f})",
+        )
     for name, point in roc["trf_points"].items():
         axis.plot(point["fpr"], point["tpr"], "s", label=f"TRF {name}")
-    for method, marker in (("mndvi", "o"), ("index_fixed", "D"), ("deepfusenet", "*")):
+    markers = {"mndvi": "o", "index_fixed": "D", "ndvi_fitted": "v", "dvi_fitted": "^"}
+    markers.update(deepfusenet="*", segmenter="P")
+    for method, marker in markers.items():
         if method not in result["methods"]:
             continue
         pooled = result["methods"][method]["pooled"]
@@ -371,9 +636,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--run",
         "--compare",
         dest="run",
-        required=True,
         type=Path,
-        help="run folder (RUN/deepfusenet.keras + run.json), a .keras or an .onnx model",
+        help="run folder (RUN/deepfusenet.keras and/or RUN/segmenter.keras + run.json), a .keras "
+        "or an .onnx window classifier",
     )
     parser.add_argument(
         "--scenes", required=True, type=Path, help="scene-layout folder with visual/, ir/, masks/"
@@ -384,6 +649,23 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument(
         "--threshold", type=float, default=0.5, help="operating point: probability > threshold"
     )
+    dense = parser.add_argument_group("dense segmenter")
+    dense.add_argument(
+        "--segmenter",
+        type=Path,
+        help="a segmenter run folder, .keras or exported .onnx (default: RUN/segmenter.keras "
+        "when it exists)",
+    )
+    dense.add_argument(
+        "--segment-threshold",
+        type=float,
+        help="operating point (default: run.json segment_threshold / the ONNX metadata)",
+    )
+    dense.add_argument(
+        "--segment-val-scenes",
+        type=Path,
+        help="validation scenes to choose the threshold on when the run does not record one",
+    )
     base = parser.add_argument_group("baselines")
     base.add_argument(
         "--index-threshold", type=float, help="also report index > T (e.g. 0.3 for NDVI)"
@@ -393,10 +675,49 @@ def build_parser() -> argparse.ArgumentParser:
         default="MNDVI",
         help="name of the index in the table (NDVI for a near-IR band)",
     )
+    base.add_argument(
+        "--fit-thresholds-on",
+        type=Path,
+        help="training scenes (with masks): also report NDVI and DVI with the thresholds of "
+        "highest pooled IoU there (preprocessing.threshold_fit)",
+    )
     base.add_argument("--time-of-day", default="day", choices=["day", "night", "auto"])
     base.add_argument("--fusion", default="intersection", choices=["intersection", "union"])
     parser.add_argument("--overlays", type=int, default=3, help="scenes drawn side by side")
     return parser
+
+
+def _models(args: argparse.Namespace) -> tuple[WindowClassifier | None, Segmenter | None]:
+    """The window classifier and the segmenter the command line names (module docstring)."""
+    if args.run is None and args.segmenter is None:
+        raise ValueError("give --run/--compare RUN, --segmenter PATH or both")
+    classifier, segmenter_path = None, args.segmenter
+    run = args.run
+    if run is not None and run.is_dir() and not (run / MODEL_FILE).is_file():
+        if segmenter_path is None and (run / SEGMENTER_FILE).is_file():
+            segmenter_path = run
+        else:  # names what is missing
+            classifier = load_classifier(run)
+    elif run is not None:
+        classifier = load_classifier(run)
+        if segmenter_path is None and run.is_dir() and (run / SEGMENTER_FILE).is_file():
+            segmenter_path = run
+    segmenter = load_segmenter(segmenter_path) if segmenter_path is not None else None
+    if segmenter is not None:
+        if args.segment_threshold is not None:
+            segmenter = dataclasses.replace(
+                segmenter, threshold=args.segment_threshold, threshold_source="--segment-threshold"
+            )
+        elif segmenter.threshold is None and args.segment_val_scenes is not None:
+            segmenter = choose_segmenter_threshold(segmenter, args.segment_val_scenes)
+    return classifier, segmenter
+
+
+OPTIONS = (
+    "--run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, "
+    "--label-region, --segmenter, --segment-threshold, --segment-val-scenes, --index-threshold, "
+    "--index-name, --fit-thresholds-on, --time-of-day, --fusion, --overlays"
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -407,13 +728,18 @@ def main(argv: list[str] | None = None) -> int:
     args, unknown = build_parser().parse_known_args(argv)
     if unknown:
         print(
-            f"error: the comparison does not take {' '.join(unknown)}; its options: --run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, --label-region, --index-threshold, --index-name, --time-of-day, --fusion, --overlays",
+            f"error: the comparison does not take {' '.join(unknown)}; its options: {OPTIONS}",
             file=sys.stderr,
         )
         return 2
-    out = args.out or (args.run if args.run.is_dir() else args.run.parent) / "compare"
+    model = args.run if args.run is not None else args.segmenter
+    out = args.out or (model if model is not None and model.is_dir() else Path(model).parent)
+    out = args.out or out / "compare"
     try:
-        classifier = load_classifier(args.run)
+        classifier, segmenter = _models(args)
+        fitted = None
+        if args.fit_thresholds_on is not None:
+            fitted = threshold_fit.fit_index_thresholds(args.fit_thresholds_on)
         result = compare_scenes(
             classifier,
             args.scenes,
@@ -428,6 +754,8 @@ def main(argv: list[str] | None = None) -> int:
             time_of_day=args.time_of_day,
             fusion=args.fusion,
             n_overlays=args.overlays,
+            segmenter=segmenter,
+            fitted_thresholds=fitted,
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

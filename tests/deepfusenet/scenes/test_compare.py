@@ -158,3 +158,125 @@ def test_cli_errors(tmp_path, capsys):
         compare_scenes(low_red_classifier(), scenes, tmp_path / "out", window=8)
     with pytest.raises(ValueError, match="must be a probability"):
         compare_scenes(low_red_classifier(), scenes, tmp_path / "out", threshold=2.0)
+
+
+def tiny_segmenter_run(folder: Path) -> Path:
+    """A weights-none one-block segmenter saved as RUN/segmenter.keras (no run.json)."""
+    import keras
+
+    from deepfusenet.models.model_io import save_model
+    from deepfusenet.models.segmenter import build_segmenter
+
+    keras.utils.set_random_seed(0)
+    save_model(build_segmenter(weights="none", encoder_blocks=1), folder / "segmenter.keras")
+    return folder
+
+
+def test_missing_stream_rows_feed_the_fill_frame(tmp_path):
+    from deepfusenet.data.modality_dropout import missing_stream_frame
+    from deepfusenet.scenes.compare import Segmenter
+
+    scenes, truths = make_scenes(tmp_path / "scenes", count=2)
+    fill = missing_stream_frame(*SHAPE)
+    fed = []
+
+    def predict(inputs):
+        fed.append(inputs)
+        down_visual = np.array_equal(inputs["visual"][0], fill)
+        down_thermal = np.array_equal(inputs["thermal"][0], fill)
+        # a stand-in that marks everything when the visual camera is down, nothing when the
+        # thermal one is, and the low-red pixels with both
+        if down_visual:
+            return np.ones(SHAPE, np.float32)
+        if down_thermal:
+            return np.zeros(SHAPE, np.float32)
+        return (inputs["visual"][0, ..., 0] < 100).astype(np.float32)
+
+    result = compare_scenes(
+        None, scenes, tmp_path / "out", segmenter=Segmenter(predict, 0.5, "stub"), n_overlays=1
+    )
+    assert len(fed) == 3 * 2  # three camera conditions per scene
+    assert [np.array_equal(f["thermal"][0], fill) for f in fed[:3]] == [False, True, False]
+    assert [np.array_equal(f["visual"][0], fill) for f in fed[:3]] == [False, False, True]
+    assert fed[0]["visual"].shape == fed[0]["thermal"].shape == (1, *SHAPE, 3)
+    rows = result["methods"]
+    assert "deepfusenet" not in rows and result["ordering"] is None
+    assert rows["segmenter_visual_missing"]["pooled"]["tpr"] == 1.0
+    assert rows["segmenter_visual_missing"]["pooled"]["fpr"] == 1.0
+    assert rows["segmenter_thermal_missing"]["pooled"]["tp"] == 0
+    low_red = [
+        indices.as_band(read_frame(scenes, name)[:, :, 0]) < 100 for name in result["scene_names"]
+    ]
+    assert rows["segmenter"]["pooled"]["tp"] == metrics.pooled_metrics(low_red, truths)["tp"]
+    check = result["segmenter_check"]
+    assert check["holds"] == (check["iou"] > max(
+        row["pooled"]["iou"] for name, row in rows.items() if not name.startswith("segmenter")
+    ))  # fmt: skip
+
+
+def read_frame(scenes: Path, name: str) -> np.ndarray:
+    from preprocessing.image_io import read_visual
+
+    return read_visual(scenes / "visual" / f"{name}.png")
+
+
+def test_cli_scores_a_keras_segmenter_with_fitted_thresholds(tmp_path, capsys):
+    from deepfusenet.data.modality_dropout import missing_stream_frame
+    from deepfusenet.models.model_io import load_model
+    from preprocessing.image_io import read_thermal, read_visual, thermal_to_rgb
+
+    scenes, truths = make_scenes(tmp_path / "scenes", count=2)
+    train, _ = make_scenes(tmp_path / "train", count=3)
+    run = tiny_segmenter_run(tmp_path / "run")
+    code = main(
+        ["--compare", str(run), "--scenes", str(scenes), "--segment-threshold", "0.5",
+         "--fit-thresholds-on", str(train), "--index-threshold", "0.3", "--overlays", "1"]
+    )  # fmt: skip
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    written = strict_json(run / "compare" / "table.json")
+    assert list(written["methods"]) == [
+        "mndvi", "index_fixed", "ndvi_fitted", "dvi_fitted", "trf",
+        "segmenter", "segmenter_thermal_missing", "segmenter_visual_missing",
+    ]  # fmt: skip
+    fitted = written["fitted_thresholds"]
+    assert fitted["source"] == str(train.resolve())
+    assert fitted["scenes"] == ["scene_0", "scene_1", "scene_2"]
+    assert written["settings"]["segment_threshold"] == 0.5
+    assert "--segment-threshold" in written["settings"]["segment_threshold_source"]
+    # the fitted rows apply the recorded thresholds; the visual-zeroed row is the model fed the
+    # missing-stream frame as its visual input
+    model = load_model(run / "segmenter.keras", compile=False)
+    dvi_preds, zeroed = [], []
+    for name in written["scene_names"]:
+        visual = read_visual(scenes / "visual" / f"{name}.png")
+        thermal = read_thermal(scenes / "ir" / f"{name}.png")
+        dvi_preds.append(
+            indices.dvi(visual[:, :, 0], thermal) > fitted["indices"]["dvi"]["threshold"]
+        )
+        inputs = {
+            "visual": missing_stream_frame(*SHAPE)[None],
+            "thermal": thermal_to_rgb(thermal)[None].astype(np.float32),
+        }
+        zeroed.append(model.predict(inputs, verbose=0)[0, ..., 0] > 0.5)
+    for method, preds in (("dvi_fitted", dvi_preds), ("segmenter_visual_missing", zeroed)):
+        expected = metrics.pooled_metrics(preds, truths)
+        assert {k: written["methods"][method]["pooled"][k] for k in ("tp", "fp", "fn")} == {
+            k: expected[k] for k in ("tp", "fp", "fn")
+        }, method
+    assert written["methods"]["ndvi_fitted"]["label"].startswith("MNDVI > ")
+    assert "thermal stream zeroed" in printed.out and "Fitted thresholds" in printed.out
+
+
+def test_cli_segmenter_threshold_from_val_scenes_or_refused(tmp_path, capsys):
+    scenes, _ = make_scenes(tmp_path / "scenes", count=1)
+    val, _ = make_scenes(tmp_path / "val", count=2)
+    run = tiny_segmenter_run(tmp_path / "run")
+    args = ["--segmenter", str(run), "--scenes", str(scenes), "--out", str(tmp_path / "out")]
+    assert main(args) == 2
+    assert "--segment-val-scenes" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    assert main(args + ["--segment-val-scenes", str(val), "--overlays", "0"]) == 0
+    settings = strict_json(tmp_path / "out" / "table.json")["settings"]
+    assert f"chosen on {val.resolve()}" in settings["segment_threshold_source"]
+    assert 0.05 <= settings["segment_threshold"] <= 0.95
