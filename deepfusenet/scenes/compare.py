@@ -523,8 +523,8 @@ def format_table(result: dict) -> str:
     if result.get("segmenter"):
         settings = result["settings"]
         models.append(
-            f"segmenter `{result['segmenter']}` (threshold {settings['segment_threshold']:.2f} "
-            f"from {settings['segment_threshold_source']})"
+            f"segmenter `{result['segmenter']}` (threshold {settings['segment_threshold']:.2f}; "
+            f"{settings['segment_threshold_source']})"
         )
     lines = [
         f"Scenes: {len(result['scene_names'])} from `{result['scenes']}`; {'; '.join(models)}.",
