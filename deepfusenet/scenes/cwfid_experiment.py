@@ -21,8 +21,12 @@ Steps (each written under ``--work``):
    pooled IoU), never on the test scenes.
 5. ``compare/``: :func:`deepfusenet.scenes.compare.compare_scenes` on the test scenes, with the index
    named NDVI (with a near-IR band the thesis's MNDVI is the classical NDVI) and a fixed
-   ``NDVI > 0.3`` row, the bar to clear. TRF runs too, but CWFID has no thermal band: its
-   "thermal region" is grown on the NIR frame, so that row is not the thesis's TRF.
+   ``NDVI > 0.3`` row, the bar to clear, and NDVI and DVI with the thresholds fitted on the
+   training scenes 001-014 (``scenes_train/``, :func:`preprocessing.threshold_fit.fit_index_thresholds`),
+   the strongest simple baselines. TRF runs too, but CWFID has no thermal band: its
+   "thermal region" is grown on the NIR frame, so that row is not the thesis's TRF. With
+   ``--segmenter PATH`` the dense segmenter is scored in the same table (its threshold from its
+   run, else chosen on ``scenes_val/``).
 
 ``experiment.json`` records the settings, the training configuration, the chosen threshold and
 the wall times.
@@ -248,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--augmented-copies", type=int, default=1, help="augmented passes cached for fine-tuning"
     )
     parser.add_argument("--skip-train", action="store_true", help="reuse WORK/run")
+    parser.add_argument(
+        "--segmenter",
+        type=Path,
+        help="also score this dense segmenter (run folder, .keras or .onnx) on the test scenes",
+    )
     return parser
 
 
@@ -264,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     names = convert_cwfid(args.cwfid, work / "scenes", scale=args.scale)
     splits = parse_split_spec(SPLIT, names)
+    link_subset(work / "scenes", work / "scenes_train", splits["train"])
     link_subset(work / "scenes", work / "scenes_val", splits["val"])
     link_subset(work / "scenes", work / "scenes_test", splits["test"])
     record["seconds"]["convert"] = time.perf_counter() - started
@@ -299,8 +309,19 @@ def main(argv: list[str] | None = None) -> int:
         if code != 0:
             return code
 
-    from deepfusenet.scenes.compare import compare_scenes
+    from deepfusenet.scenes.compare import (
+        choose_segmenter_threshold,
+        compare_scenes,
+        load_segmenter,
+    )
     from deepfusenet.scenes.scene_masks import load_classifier
+    from preprocessing.threshold_fit import fit_index_thresholds
+
+    segmenter = None
+    if args.segmenter is not None:
+        segmenter = load_segmenter(args.segmenter)
+        if segmenter.threshold is None:
+            segmenter = choose_segmenter_threshold(segmenter, work / "scenes_val")
 
     classifier = load_classifier(work / "run")
     started = time.perf_counter()
@@ -330,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
         index_threshold=0.3,
         index_name="NDVI",
         show_progress=True,
+        segmenter=segmenter,
+        fitted_thresholds=fit_index_thresholds(work / "scenes_train"),
     )
     record["seconds"]["compare"] = time.perf_counter() - started
     record["test_pooled"] = {m: row["pooled"] for m, row in result["methods"].items()}
