@@ -10,7 +10,18 @@ vegetation mask of the same pixels:
 - ``trf``: :func:`preprocessing.trf.trf_mask` (MNDVI mask fused with the thermal region); its ROC
   points are the intersection and union fusions.
 - ``deepfusenet``: :func:`deepfusenet.scenes.scene_masks.vegetation_probability_map` of the run's model,
-  ``probability > --threshold``; its ROC curve runs over the probability.
+  ``probability > --threshold``; its ROC curve runs over the probability (when the run has a
+  window classifier).
+- ``ndvi_fitted``, ``dvi_fitted`` (``--fit-thresholds-on TRAIN_SCENES``): NDVI (MNDVI on thermal
+  scenes) and DVI with the thresholds of highest pooled IoU on those training scenes
+  (:func:`preprocessing.threshold_fit.fit_index_thresholds`); the thresholds and the folder are
+  recorded as ``fitted_thresholds`` in ``table.json``.
+- ``segmenter``, ``segmenter_thermal_missing``, ``segmenter_visual_missing``: the dense segmenter
+  (``RUN/segmenter.keras`` or ``--segmenter`` .keras/.onnx; threshold from run.json
+  ``segment_threshold`` / the ONNX metadata, ``--segment-threshold`` or chosen on
+  ``--segment-val-scenes``) with both streams, and with one stream fed
+  :func:`deepfusenet.data.modality_dropout.missing_stream_frame` ("camera down", what modality
+  dropout trains with). ``segmenter_check`` says whether its IoU is above every other row's.
 
 The IR frame is read once with :func:`preprocessing.image_io.read_thermal` (the kit's thermal
 normalisation) and given to all methods. Written to ``--out`` (default ``RUN/compare``):
@@ -21,7 +32,9 @@ per-scene mean / std / min / max, seconds per frame, and whether the thesis's or
 CLI::
 
     python -m deepfusenet.scenes.compare --run RUN --scenes DIR [--out DIR]
-    python train.py --compare RUN --scenes DIR [--out DIR]      (delegates here)
+        [--segmenter PATH --segment-threshold P | --segment-val-scenes DIR]
+        [--fit-thresholds-on TRAIN_SCENES]
+    python train.py --compare RUN --scenes DIR [--out DIR ...]  (delegates here)
 """
 
 from __future__ import annotations
