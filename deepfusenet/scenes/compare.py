@@ -103,7 +103,7 @@ def segmenter_inputs(
 
 
 SEGMENTER_FILE = "segmenter.keras"
-ONNX_THRESHOLD_KEY = "deepfusenet.segment_threshold"
+ONNX_THRESHOLD_KEY = "deepfusenet.threshold"
 
 
 @dataclass
@@ -130,15 +130,14 @@ def _run_segment_threshold(run_json: Path) -> float | None:
         return None
     from deepfusenet.training.run_info import RunInfo
 
-    # getattr: ``segment_threshold`` is a run.json field of segmenter runs only
-    return getattr(RunInfo.read(run_json), "segment_threshold", None)
+    return RunInfo.read(run_json).segment_threshold
 
 
 def load_segmenter(path: str | Path) -> Segmenter:
     """A segmenter from a run folder (``RUN/segmenter.keras``), a ``.keras`` or an ``.onnx`` file.
 
     The threshold comes from the run folder's ``run.json`` (``segment_threshold``) or from the
-    ONNX metadata (``deepfusenet.segment_threshold``); None when neither has it (choose one on
+    ONNX metadata (``deepfusenet.threshold``); None when neither has it (choose one on
     validation scenes with :func:`choose_segmenter_threshold`).
 
     Raises
@@ -166,7 +165,7 @@ def load_segmenter(path: str | Path) -> Segmenter:
         threshold = _run_segment_threshold(path.parent / "run.json")
         return Segmenter(predict, threshold, str(path), f"{path.parent / 'run.json'}")
     if path.suffix == ".onnx":
-        from deepfusenet.runtime.onnx_metadata import load_session
+        from deepfusenet.runtime.onnx_metadata import load_session, read_metadata
 
         session = load_session(path)
         names = sorted(item.name for item in session.get_inputs())
@@ -176,8 +175,7 @@ def load_segmenter(path: str | Path) -> Segmenter:
         def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
             return np.asarray(session.run(None, inputs)[0], np.float32)[0, ..., 0]
 
-        value = session.get_modelmeta().custom_metadata_map.get(ONNX_THRESHOLD_KEY)
-        threshold = None if value is None else float(value)
+        threshold = read_metadata(session).threshold
         return Segmenter(predict, threshold, str(path), f"{path} metadata {ONNX_THRESHOLD_KEY}")
     raise ValueError(f"segmenter {path} is neither a run folder, a .keras file nor an .onnx file")
 
