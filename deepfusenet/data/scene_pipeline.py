@@ -61,6 +61,17 @@ class SceneFrames:
         }
 
 
+def _check_binary_mask(path: Path) -> None:
+    values = np.unique(read_mask_ids(path))
+    if len(values) > 2:
+        shown = ", ".join(str(v) for v in values[:8]) + (", ..." if len(values) > 8 else "")
+        raise ValueError(
+            f"mask {path} holds {len(values)} values ({shown}); a binary vegetation mask holds "
+            "0 and one other value: save it as a lossless PNG without anti-aliasing, or train on "
+            "class ids (class_ids=True)"
+        )
+
+
 def load_scene_frames(root: str | Path, *, class_ids: bool = False) -> list[SceneFrames]:
     """Read every scene of a scene-layout folder (masks required), sorted by name.
 
@@ -74,14 +85,20 @@ def load_scene_frames(root: str | Path, *, class_ids: bool = False) -> list[Scen
     preprocessing.scene_io.SceneError
         Missing folders, unpaired or duplicate files (all listed).
     ValueError
-        An unreadable file, or frames/masks whose sizes differ (naming the files).
+        An unreadable file, frames/masks whose sizes differ, or (``class_ids`` False) a mask with
+        more than two values: anti-aliased or JPEG masks and class-id masks are not binary
+        (naming the file).
     """
     root = Path(root)
     scenes = discover_scenes(root)
     frames = []
     for scene in scenes:
         loaded = load_scene(scene)
-        mask = read_mask_ids(scene.mask) if class_ids else loaded.mask.astype(np.uint8)
+        if class_ids:
+            mask = read_mask_ids(scene.mask)
+        else:
+            _check_binary_mask(scene.mask)
+            mask = loaded.mask.astype(np.uint8)
         frames.append(SceneFrames(scene.name, loaded.visual, thermal_to_rgb(loaded.ir), mask))
     return frames
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from deepfusenet.data.augment import AugmentParams
-from deepfusenet.data.scene_pipeline import split_scene_frames, training_dataset
+from deepfusenet.data.scene_pipeline import load_scene_frames, split_scene_frames, training_dataset
 
 
 def blocky(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
@@ -99,3 +99,16 @@ def test_a_mask_of_another_size_names_the_file(tmp_path):
     cv2.imwrite(str(root / "masks" / "002.png"), np.zeros((10, 10), np.uint8))
     with pytest.raises(ValueError, match="002.png"):
         split_scene_frames(root, "train:1-6")
+
+
+def test_a_mask_with_more_than_two_values_names_the_file(tmp_path):
+    for folder in ("visual", "ir", "masks"):
+        (tmp_path / folder).mkdir()
+    cv2.imwrite(str(tmp_path / "visual" / "s0.png"), np.zeros((16, 16, 3), np.uint8))
+    cv2.imwrite(str(tmp_path / "ir" / "s0.png"), np.zeros((16, 16), np.uint8))
+    grey = (np.arange(256).reshape(16, 16) % 3 * 100).astype(np.uint8)  # 0, 100, 200
+    cv2.imwrite(str(tmp_path / "masks" / "s0.png"), grey)
+    with pytest.raises(ValueError, match=r"mask .*s0.png holds 3 values \(0, 100, 200\)"):
+        load_scene_frames(tmp_path)
+    cv2.imwrite(str(tmp_path / "masks" / "s0.png"), (grey > 0).astype(np.uint8) * 255)
+    assert load_scene_frames(tmp_path)[0].mask.max() == 1
