@@ -95,22 +95,36 @@ def baselines(split: dict[str, list[SceneFrames]]) -> dict[str, dict]:
     return rows
 
 
+def add_training_options(
+    parser: argparse.ArgumentParser, *, epochs: int, steps: int, crop: int
+) -> None:
+    """The segmenter-training options every segmenter bench takes (defaults differ per bench)."""
+    parser.add_argument("--weights", default=str(HED_WEIGHTS))
+    parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
+    parser.add_argument("--encoder-blocks", type=int, default=4)
+    parser.add_argument("--freeze-blocks", type=int, default=2)
+    parser.add_argument("--epochs", type=int, default=epochs)
+    parser.add_argument("--steps-per-epoch", type=int, default=steps)
+    parser.add_argument("--crop", type=int, default=crop)
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--learning-rate", type=float, default=5e-4)
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def training_settings(args: argparse.Namespace) -> dict:
+    """SegmentConfig keyword arguments from :func:`add_training_options`'s options."""
+    names = ("weights", "encoder_blocks", "freeze_blocks", "crop", "batch_size", "epochs")
+    names += ("steps_per_epoch", "learning_rate", "precision", "seed")
+    return {name: getattr(args, name) for name in names}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("runs/bench_segmenter_cwfid"))
     parser.add_argument("--cwfid", type=Path, default=CWFID)
     parser.add_argument("--scale", type=float, default=1.0)
-    parser.add_argument("--weights", default=str(HED_WEIGHTS))
-    parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
-    parser.add_argument("--encoder-blocks", type=int, default=4)
-    parser.add_argument("--freeze-blocks", type=int, default=2)
-    parser.add_argument("--epochs", type=int, default=15)
-    parser.add_argument("--steps-per-epoch", type=int, default=20)
-    parser.add_argument("--crop", type=int, default=256)
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--learning-rate", type=float, default=5e-4)
+    add_training_options(parser, epochs=15, steps=20, crop=256)
     parser.add_argument("--modality-dropout", type=float, default=0.0)
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args(argv)
 
@@ -129,18 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         scenes=scenes,
         out=args.work / "segmenter",
         split=SPLIT,
-        weights=args.weights,
-        encoder_blocks=args.encoder_blocks,
-        freeze_blocks=args.freeze_blocks,
-        crop=args.crop,
-        batch_size=args.batch_size,
-        epochs=args.epochs,
-        steps_per_epoch=args.steps_per_epoch,
-        learning_rate=args.learning_rate,
         modality_dropout=args.modality_dropout,
-        precision=args.precision,
         resume=args.resume,
-        seed=args.seed,
+        **training_settings(args),
     )
     started = time.perf_counter()
     result = train_segmenter(config)

@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from bench_segmenter_cwfid import baselines  # noqa: E402
+from bench_segmenter_cwfid import add_training_options, baselines, training_settings  # noqa: E402
 
 import deepfusenet.models.segmenter  # noqa: E402, F401  (registers the custom layers)
 from deepfusenet.data.modality_dropout import missing_stream_frame  # noqa: E402
@@ -174,18 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, default=Path("runs/bench_missing_modality"))
     parser.add_argument("--cwfid", type=Path, default=CWFID)
     parser.add_argument("--scale", type=float, default=0.5)
-    parser.add_argument("--weights", default=str(HED_WEIGHTS))
-    parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
-    parser.add_argument("--encoder-blocks", type=int, default=4)
-    parser.add_argument("--freeze-blocks", type=int, default=2)
-    parser.add_argument("--epochs", type=int, default=10)
-    parser.add_argument("--steps-per-epoch", type=int, default=15)
-    parser.add_argument("--crop", type=int, default=192)
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--learning-rate", type=float, default=5e-4)
+    add_training_options(parser, epochs=10, steps=15, crop=192)
     parser.add_argument("--dropout", type=float, default=0.5, help="modality dropout p")
     parser.add_argument("--models", default=",".join(MODELS), help="subset, comma-separated")
-    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     names = [name for name in args.models.split(",") if name]
     unknown = [name for name in names if name not in MODELS]
@@ -208,17 +199,8 @@ def main(argv: list[str] | None = None) -> int:
             scenes=scenes,
             out=args.work / name,
             split=SPLIT,
-            weights=args.weights,
-            encoder_blocks=args.encoder_blocks,
-            freeze_blocks=args.freeze_blocks,
-            crop=args.crop,
-            batch_size=args.batch_size,
-            epochs=args.epochs,
-            steps_per_epoch=args.steps_per_epoch,
-            learning_rate=args.learning_rate,
             modality_dropout=args.dropout if dropout else 0.0,
-            precision=args.precision,
-            seed=args.seed,
+            **training_settings(args),
             overlays=0 if missing else 3,
         )
         print(f"\n== {name}: modality dropout {config.modality_dropout}, stream down: {missing}")

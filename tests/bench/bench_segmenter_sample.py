@@ -33,6 +33,8 @@ from pathlib import Path
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from bench_segmenter_cwfid import add_training_options, training_settings  # noqa: E402
+
 from deepfusenet.scenes.compare import compare_scenes, format_table, load_segmenter  # noqa: E402
 from deepfusenet.scenes.cwfid_experiment import HED_WEIGHTS, WEIGHTS_NOTE  # noqa: E402
 from deepfusenet.scenes.scene_masks import load_classifier  # noqa: E402
@@ -83,16 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, default=Path("runs/sample_seg"))
     parser.add_argument("--window-run", type=Path, help="window-classifier run folder")
     parser.add_argument("--window-stride", type=int, default=8)
-    parser.add_argument("--weights", default=str(HED_WEIGHTS))
-    parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
-    parser.add_argument("--encoder-blocks", type=int, default=4)
-    parser.add_argument("--freeze-blocks", type=int, default=2)
-    parser.add_argument("--epochs", type=int, default=8)
-    parser.add_argument("--steps-per-epoch", type=int, default=15)
-    parser.add_argument("--crop", type=int, default=192)
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--learning-rate", type=float, default=5e-4)
-    parser.add_argument("--seed", type=int, default=0)
+    add_training_options(parser, epochs=8, steps=15, crop=192)
     args = parser.parse_args(argv)
 
     data = args.work / "data"
@@ -113,16 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             scenes=scenes,
             out=args.work / "segmenter",
             split=split_spec(),
-            weights=args.weights,
-            encoder_blocks=args.encoder_blocks,
-            freeze_blocks=args.freeze_blocks,
-            crop=args.crop,
-            batch_size=args.batch_size,
-            epochs=args.epochs,
-            steps_per_epoch=args.steps_per_epoch,
-            learning_rate=args.learning_rate,
-            precision=args.precision,
-            seed=args.seed,
+            **training_settings(args),
         )
     )
     stage_seconds = time.perf_counter() - started
