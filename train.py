@@ -171,6 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["fp32", "bf16"],
         help="precision of the segment stage",
     )
+    segment.add_argument(
+        "--registration",
+        type=Path,
+        metavar="REG_JSON",
+        help="reg.json of python -m preprocessing.register: warp the scenes' thermal frames onto "
+        "the visual ones (recorded in run.json, carried into the ONNX export)",
+    )
 
     run = parser.add_argument_group("run folder")
     run.add_argument(
@@ -267,6 +274,7 @@ def config_from_args(args: argparse.Namespace):
         freeze_blocks=args.freeze_blocks,
         modality_dropout=args.modality_dropout,
         segment_precision=args.segment_precision,
+        registration=str(args.registration) if args.registration is not None else None,
     )
 
 

@@ -119,6 +119,20 @@ def read_registration(path: str | Path) -> Registration:
         raise ValueError(f"registration file {path} does not exist") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"registration file {path} is not readable JSON: {error}") from None
+    return parse_registration(data, path)
+
+
+def parse_registration(data: dict, path: str | Path) -> Registration:
+    """A ``reg.json``'s parsed JSON object checked and read back, e.g. one a model carries in its
+    run.json or ONNX metadata; ``path`` names where it came from (in errors and
+    :meth:`Registration.summary`).
+
+    Raises
+    ------
+    ValueError
+        As :func:`read_registration`.
+    """
+    path = Path(path)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ValueError(
             f'{path} is not a registration file (no "format": {FORMAT!r}); make one with '

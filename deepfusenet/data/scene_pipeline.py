@@ -12,6 +12,9 @@ ONE random affine map per sample warps the visual crop, the thermal crop (biline
 (nearest neighbour, so labels stay labels), with the same fill mode; brightness and contrast are
 drawn per stream. Then optional modality dropout (:mod:`deepfusenet.data.modality_dropout`).
 The thermal frame is fed as 3 equal channels (:func:`preprocessing.image_io.thermal_to_rgb`).
+With a registration (``reg.json`` of ``python -m preprocessing.register``) every scene is read
+aligned (:func:`preprocessing.registration_file.load_registered_scene`: the thermal frame warped
+onto the visual one, O-D frames unwrapped first) before any crop is cut.
 
 Masks: binary (non-zero = vegetation) -> (B, S, S, 1) float32 0/1; with ``class_ids`` the stored
 ids -> (B, S, S) int32.
@@ -30,6 +33,7 @@ from deepfusenet.data.augment import AugmentParams, adjust_photometric, random_a
 from deepfusenet.data.modality_dropout import check_probability, drop_modalities
 from deepfusenet.scenes.scene_patches import parse_split_spec
 from preprocessing.image_io import read_mask_ids, thermal_to_rgb
+from preprocessing.registration_file import Registration, load_registered_scene
 from preprocessing.scene_io import discover_scenes, load_scene
 
 #: The kit's default ranges (the dissertation's geometry, mild photometry).
@@ -61,42 +65,61 @@ class SceneFrames:
         }
 
 
-def load_scene_frames(root: str | Path, *, class_ids: bool = False) -> list[SceneFrames]:
+def load_scene_frames(
+    root: str | Path, *, class_ids: bool = False, registration: Registration | None = None
+) -> list[SceneFrames]:
     """Read every scene of a scene-layout folder (masks required), sorted by name.
 
     Parameters
     ----------
     root : folder holding ``visual/``, ``ir/``, ``masks/``
     class_ids : keep the stored mask values as class ids instead of ``!= 0``
+    registration : warp each thermal frame onto its visual frame (a fixed rig's or per-frame
+        ``reg.json``, :func:`preprocessing.registration_file.read_registration`); None: as stored
 
     Raises
     ------
     preprocessing.scene_io.SceneError
         Missing folders, unpaired or duplicate files (all listed).
     ValueError
-        An unreadable file, or frames/masks whose sizes differ (naming the files).
+        An unreadable file, or frames/masks whose sizes differ (naming the files); with a
+        registration also frames of other sizes than registered, or ``class_ids`` with an O-D
+        rig's registration (its masks are unwrapped as binary).
     """
     root = Path(root)
     scenes = discover_scenes(root)
+    if class_ids and registration is not None and registration.omni is not None:
+        raise ValueError(
+            f"registration {registration.path} unwraps O-D frames, and class-id masks are not "
+            "unwrapped; train on binary masks, or register frames already unwrapped"
+        )
     frames = []
     for scene in scenes:
-        loaded = load_scene(scene)
+        if registration is None:
+            loaded = load_scene(scene)
+        else:
+            loaded = load_registered_scene(scene, registration)
         mask = read_mask_ids(scene.mask) if class_ids else loaded.mask.astype(np.uint8)
         frames.append(SceneFrames(scene.name, loaded.visual, thermal_to_rgb(loaded.ir), mask))
     return frames
 
 
 def split_scene_frames(
-    root: str | Path, split: str, *, class_ids: bool = False
+    root: str | Path,
+    split: str,
+    *,
+    class_ids: bool = False,
+    registration: Registration | None = None,
 ) -> dict[str, list[SceneFrames]]:
-    """The scenes of ``root`` per split of ``split`` (e.g. ``train:1-14,val:15-17,test:18-20``).
+    """The scenes of ``root`` per split of ``split`` (e.g. ``train:1-14,val:15-17,test:18-20``),
+    aligned by ``registration`` when given (:func:`load_scene_frames`).
 
     Raises
     ------
     ValueError
         A bad split spec (see :func:`parse_split_spec`), or no ``train`` split.
     """
-    frames = load_scene_frames(root, class_ids=class_ids)
+    frames = load_scene_frames(root, class_ids=class_ids, registration=registration)
     chosen = parse_split_spec(split, [frame.name for frame in frames])
     if not chosen.get("train"):
         raise ValueError(f"--split {split!r} selects no train scenes of {root}; name train:...")

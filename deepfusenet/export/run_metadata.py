@@ -47,8 +47,8 @@ def info_from_run(
     Returns
     -------
     ModelInfo
-        With the run's classes, vegetation classes, weights, thermal normalisation and
-        ``label_region``.
+        With the run's classes, vegetation classes, weights, thermal normalisation,
+        ``label_region`` and ``registration`` (the warp its frames were aligned with).
 
     Raises
     ------
@@ -77,6 +77,7 @@ def info_from_run(
         versions=dict(versions or {}),
         extra={key: str(value) for key, value in facts.items() if value is not None},
         label_region=run.label_region,
+        registration=run.registration,
         **dict(dense or {}),
     )
 

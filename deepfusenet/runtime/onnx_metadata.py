@@ -82,6 +82,10 @@ class ModelInfo:
         modality dropout did in training (the ImageNet mean RGB); None: not recorded
     modality_dropout : the chance in [0, 1] that a training sample lost one stream (0: trained
         without modality dropout); None: not known
+    registration : the ``reg.json`` contents (``python -m preprocessing.register``, run.json
+        ``registration``) whose warp aligned the thermal frames the model was trained on; the
+        runtime applies it unless given another (key ``deepfusenet.registration``, JSON). None
+        (key absent): trained on the frames as stored
     """
 
     model_kind: str
@@ -103,6 +107,7 @@ class ModelInfo:
     threshold: float | None = None
     missing_stream_pixel: tuple[float, ...] | None = None
     modality_dropout: float | None = None
+    registration: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -147,6 +152,18 @@ class ModelInfo:
             raise ValueError(
                 f"missing_stream_pixel must be 3 RGB values, got {self.missing_stream_pixel}"
             )
+        if self.registration is not None:
+            self.warp("model metadata")  # a malformed one fails on reading, not on the robot
+
+    def warp(self, source: str = "ONNX model"):
+        """The registration the model was trained with, or None
+        (:class:`preprocessing.registration_file.Registration`; ``source`` names it in errors
+        and in ``Registration.summary()['file']``)."""
+        if self.registration is None:
+            return None
+        from preprocessing.registration_file import parse_registration
+
+        return parse_registration(dict(self.registration), f"{source} [{PREFIX}registration]")
 
     @property
     def is_dense(self) -> bool:
@@ -186,6 +203,8 @@ class ModelInfo:
                 values[name] = repr(float(getattr(self, name)))
         if self.missing_stream_pixel is not None:
             values["missing_stream_pixel"] = [float(v) for v in self.missing_stream_pixel]
+        if self.registration is not None:
+            values["registration"] = dict(self.registration)
         return {
             PREFIX + key: value if isinstance(value, str) else json.dumps(value)
             for key, value in values.items()
@@ -230,6 +249,8 @@ class ModelInfo:
                 parsed["missing_stream_pixel"] = tuple(float(value) for value in pixel)
             if "dense_output" in ours:
                 parsed["dense_output"] = ours["dense_output"]
+            if "registration" in ours:
+                parsed["registration"] = json.loads(ours["registration"])
         except (json.JSONDecodeError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: malformed DeepFuseNet metadata ({error})") from None
         scalars = ("model_kind", "output", "input_layout", "pixel_range")

@@ -10,7 +10,9 @@ Pipeline per frame pair: read (``image_io.read_visual`` / ``read_thermal``, i.e.
 normalisation) -> optionally unwrap both O-D donut frames to panoramas (``preprocessing.omni``) ->
 optionally warp the thermal frame onto the visual one (``--registration reg.json`` from
 ``python -m preprocessing.register``; for an O-D rig's registration both frames are unwrapped with
-their own camera's geometry first, :func:`preprocessing.registration_file.aligned_pair`) ->
+their own camera's geometry first, :func:`preprocessing.registration_file.aligned_pair`; without
+the option, the warp the model was trained with when its metadata carries one,
+``deepfusenet.registration``) ->
 the kit's one windowed-inference loop, :func:`deepfusenet.runtime.windowed_inference.probability_map`
 (padding, windows resized to the model's ``S x S``, one batched onnxruntime call per
 ``batch_size`` windows, each window's vegetation probability averaged over the pixels it covers,
@@ -30,7 +32,8 @@ windows (:mod:`deepfusenet.runtime.dense_inference`): one pass per frame or pano
 ``--scale s`` to run at a lower resolution, ``--thermal`` optional (the missing stream is fed the
 fill pixel of its training, and the outputs say so), the threshold from the metadata. ``DIR`` receives
 ``<name>_mask.png`` (255 = vegetation), ``<name>_overlay.png`` and ``timing.json`` / ``timing.csv``
-(``timing.json``'s summary records the registration file, model and matrix applied).
+(``timing.json``'s summary records the registration file, model and matrix applied, and its
+``source``: ``--registration`` or ``model metadata``).
 """
 
 from __future__ import annotations
@@ -365,12 +368,14 @@ def process_frames(
     label_region: int | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     echo: bool = True,
+    registration_source: str = "--registration",
 ) -> list[FrameTiming]:
     """Masks, overlays and timings for frame pairs; writes ``out_dir/timing.{json,csv}`` too.
 
     ``registration`` (:func:`preprocessing.registration_file.read_registration`) warps each
     thermal frame onto its visual frame before inference (timed with the unwrap); an O-D rig's
     registration unwraps both frames itself, so it cannot be combined with ``unwrapper``.
+    ``registration_source`` says where it came from in ``timing.json`` (:func:`model_registration`).
     """
     if registration is not None and registration.omni is not None and unwrapper is not None:
         raise ValueError(
@@ -417,8 +422,26 @@ def process_frames(
                 f"{timing.write_s * 1e3:.0f} ms, total {timing.total_s * 1e3:.0f} ms"
                 + (" (thermal missing: fed the training fill pixel)" if thermal is None else "")
             )
-    write_timings(out_dir, timings, runtime, registration)
+    write_timings(out_dir, timings, runtime, registration, registration_source)
     return timings
+
+
+def model_registration(
+    runtime: VegetationRuntime, explicit: Path | None
+) -> tuple[Registration | None, str | None]:
+    """The warp to apply and where it came from: ``explicit`` (``--registration``) when given,
+    else the one the model was trained with (ONNX metadata ``deepfusenet.registration``), else
+    none.
+
+    Returns
+    -------
+    registration : :class:`preprocessing.registration_file.Registration` or None
+    source : ``"--registration"``, ``"model metadata"`` or None
+    """
+    if explicit is not None:
+        return read_registration(explicit), "--registration"
+    trained = runtime.info.warp(str(runtime.path))
+    return (trained, "model metadata") if trained is not None else (None, None)
 
 
 def write_timings(
@@ -426,8 +449,9 @@ def write_timings(
     timings: Sequence[FrameTiming],
     runtime: VegetationRuntime,
     registration: Registration | None = None,
+    registration_source: str = "--registration",
 ) -> None:
-    """``timing.json`` (frames + summary, with the registration applied or null) and
+    """``timing.json`` (frames + summary, with the registration applied, and its ``source``, or null) and
     ``timing.csv`` (one row per frame), atomically."""
     total = sum(t.total_s for t in timings)
     summary = {
@@ -439,7 +463,9 @@ def write_timings(
         "frames_missing_thermal": sum(t.missing_stream == "thermal" for t in timings),
         "scale": getattr(runtime, "scale", 1.0),
         "note": "the first frame includes onnxruntime's warm-up",
-        "registration": None if registration is None else registration.summary(),
+        "registration": None
+        if registration is None
+        else {**registration.summary(), "source": registration_source},
     }
     document = {"summary": summary, "frames": [asdict(t) for t in timings]}
     write_bytes_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
@@ -501,7 +527,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--registration",
         type=Path,
-        help="reg.json (python -m preprocessing.register): warp thermal onto visual first",
+        help="reg.json (python -m preprocessing.register): warp thermal onto visual first "
+        "(default: the warp the model was trained with, from its metadata, if any)",
     )
     window_group = parser.add_argument_group("windows")
     window_group.add_argument("--window", type=int, help="window side in pixels (default: model S)")
@@ -564,14 +591,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if threshold is None:
             threshold = getattr(runtime, "threshold", DEFAULT_THRESHOLD)
         pairs = frame_pairs(args.visual, args.thermal)
+        registration, source = model_registration(runtime, args.registration)
         timings = process_frames(
             runtime,
             pairs,
             args.out,
             unwrapper=_unwrapper(args),
-            registration=None
-            if args.registration is None
-            else read_registration(args.registration),
+            registration=registration,
+            registration_source=source or "--registration",
             window=args.window,
             stride=args.stride,
             label_region=args.label_region,

@@ -23,6 +23,11 @@ vegetation mask of the same pixels:
   :func:`deepfusenet.data.modality_dropout.missing_stream_frame` ("camera down", what modality
   dropout trains with). ``segmenter_check`` says whether its IoU is above every other row's.
 
+``--registration reg.json`` (``python -m preprocessing.register``) warps every IR frame onto its
+visual frame first (:func:`preprocessing.registration_file.load_registered_scene`, the
+``--segment-val-scenes`` too), for every method alike; ``table.json`` records it under
+``settings.registration``.
+
 The IR frame is read once with :func:`preprocessing.image_io.read_thermal` (the kit's thermal
 normalisation) and given to all methods. Written to ``--out`` (default ``RUN/compare``):
 ``table.md`` and ``table.json`` (pooled TPR, FPR, precision, IoU, F1, FP/TP per method, the
@@ -33,7 +38,7 @@ CLI::
 
     python -m deepfusenet.scenes.compare --run RUN --scenes DIR [--out DIR]
         [--segmenter PATH --segment-threshold P | --segment-val-scenes DIR]
-        [--fit-thresholds-on TRAIN_SCENES]
+        [--fit-thresholds-on TRAIN_SCENES] [--registration reg.json]
     python train.py --compare RUN --scenes DIR [--out DIR ...]  (delegates here)
 """
 
@@ -63,6 +68,7 @@ from deepfusenet.training.run_folder import json_safe
 from preprocessing import indices, metrics, threshold_fit, trf
 from preprocessing.atomic_io import write_json_atomic, write_text_atomic
 from preprocessing.image_io import thermal_to_rgb
+from preprocessing.registration_file import Registration, load_registered_scene, read_registration
 from preprocessing.scene_io import discover_scenes, load_scene, overlay, write_png
 
 METRICS = metrics.METRIC_NAMES
@@ -180,8 +186,15 @@ def load_segmenter(path: str | Path) -> Segmenter:
     raise ValueError(f"segmenter {path} is neither a run folder, a .keras file nor an .onnx file")
 
 
-def choose_segmenter_threshold(segmenter: Segmenter, val_scenes: str | Path) -> Segmenter:
-    """``segmenter`` with the threshold of highest pooled IoU on the scenes of ``val_scenes``.
+def _load(scene, registration: Registration | None):
+    return load_scene(scene) if registration is None else load_registered_scene(scene, registration)
+
+
+def choose_segmenter_threshold(
+    segmenter: Segmenter, val_scenes: str | Path, registration: Registration | None = None
+) -> Segmenter:
+    """``segmenter`` with the threshold of highest pooled IoU on the scenes of ``val_scenes``
+    (aligned by ``registration`` when given).
 
     The grid and the rule are the segment stage's
     (:func:`deepfusenet.training.segment_stage.choose_threshold`); pass validation scenes, never
@@ -191,7 +204,7 @@ def choose_segmenter_threshold(segmenter: Segmenter, val_scenes: str | Path) -> 
 
     probabilities, truths = [], []
     for scene in discover_scenes(val_scenes, require_masks=True):
-        loaded = load_scene(scene)
+        loaded = _load(scene, registration)
         probabilities.append(segmenter.predict(segmenter_inputs(loaded.visual, loaded.ir)))
         truths.append(loaded.mask)
     chosen = choose_threshold(probabilities, truths)
@@ -290,6 +303,7 @@ def compare_scenes(
     show_progress: bool | None = None,
     segmenter: Segmenter | None = None,
     fitted_thresholds: dict | None = None,
+    registration: Registration | None = None,
 ) -> dict:
     """Run MNDVI, TRF, DeepFuseNet and the segmenter on the scenes and write the comparison.
 
@@ -311,6 +325,8 @@ def compare_scenes(
         zeroed (:data:`STREAM_CONDITIONS`)
     fitted_thresholds : :func:`preprocessing.threshold_fit.fit_index_thresholds` of the training
         scenes: adds ``ndvi_fitted`` and ``dvi_fitted`` rows; recorded in ``table.json``
+    registration : warp each IR frame onto its visual frame before every method
+        (:func:`preprocessing.registration_file.read_registration`); None: the frames as stored
 
     Returns
     -------
@@ -375,7 +391,7 @@ def compare_scenes(
     seconds = {m: [] for m in methods}
     truths, index_scores, probabilities, trf_other, segment_scores = [], [], [], [], []
     for number, scene in enumerate(progress(scenes, len(scenes), "compare", enabled=show_progress)):
-        loaded = load_scene(scene)
+        loaded = _load(scene, registration)
         visual, thermal, truth = loaded.visual, loaded.ir, loaded.mask
         red = visual[:, :, 0]
         truths.append(truth)
@@ -505,6 +521,8 @@ def compare_scenes(
             segment_threshold=segmenter.threshold,
             segment_threshold_source=segmenter.threshold_source,
         )
+    if registration is not None:
+        settings["registration"] = registration.summary()
     result = {
         "scenes": str(Path(scenes_root).resolve()),
         "scene_names": [scene.name for scene in scenes],
@@ -695,10 +713,17 @@ def build_parser() -> argparse.ArgumentParser:
     base.add_argument("--time-of-day", default="day", choices=["day", "night", "auto"])
     base.add_argument("--fusion", default="intersection", choices=["intersection", "union"])
     parser.add_argument("--overlays", type=int, default=3, help="scenes drawn side by side")
+    parser.add_argument(
+        "--registration",
+        type=Path,
+        help="reg.json of python -m preprocessing.register: warp IR frames onto visual ones",
+    )
     return parser
 
 
-def _models(args: argparse.Namespace) -> tuple[WindowClassifier | None, Segmenter | None]:
+def _models(
+    args: argparse.Namespace, registration: Registration | None = None
+) -> tuple[WindowClassifier | None, Segmenter | None]:
     """The window classifier and the segmenter the command line names (module docstring)."""
     if args.run is None and args.segmenter is None:
         raise ValueError("give --run/--compare RUN, --segmenter PATH or both")
@@ -720,14 +745,14 @@ def _models(args: argparse.Namespace) -> tuple[WindowClassifier | None, Segmente
                 segmenter, threshold=args.segment_threshold, threshold_source="--segment-threshold"
             )
         elif segmenter.threshold is None and args.segment_val_scenes is not None:
-            segmenter = choose_segmenter_threshold(segmenter, args.segment_val_scenes)
+            segmenter = choose_segmenter_threshold(segmenter, args.segment_val_scenes, registration)
     return classifier, segmenter
 
 
 OPTIONS = (
     "--run/--compare, --scenes, --out, --window, --stride, --threshold, --batch-size, "
     "--label-region, --segmenter, --segment-threshold, --segment-val-scenes, --index-threshold, "
-    "--index-name, --fit-thresholds-on, --time-of-day, --fusion, --overlays"
+    "--index-name, --fit-thresholds-on, --time-of-day, --fusion, --overlays, --registration"
 )
 
 
@@ -747,7 +772,10 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or (model if model is not None and model.is_dir() else Path(model).parent)
     out = args.out or out / "compare"
     try:
-        classifier, segmenter = _models(args)
+        registration = None
+        if args.registration is not None:
+            registration = read_registration(args.registration)
+        classifier, segmenter = _models(args, registration)
         fitted = None
         if args.fit_thresholds_on is not None:
             fitted = threshold_fit.fit_index_thresholds(args.fit_thresholds_on)
@@ -767,6 +795,7 @@ def main(argv: list[str] | None = None) -> int:
             n_overlays=args.overlays,
             segmenter=segmenter,
             fitted_thresholds=fitted,
+            registration=registration,
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -31,6 +31,12 @@ Thermal patches are cut from the thermal frame normalised once per scene
 (:func:`preprocessing.image_io.read_thermal`) and written as 8-bit grey, so a 16-bit frame is
 stretched over the whole scene, as at inference, not per patch.
 
+``--registration reg.json`` (from ``python -m preprocessing.register``) warps every thermal frame
+onto its visual frame before windows are cut
+(:func:`preprocessing.registration_file.load_registered_scene`; an O-D rig's frames and binary
+masks are unwrapped to its panorama first), so a window's two patches show the same ground.
+``patches.json`` then records the registration applied (``registration``: file, model, matrix).
+
 The dataset is built in a temporary folder beside ``OUT`` and moved into place only when complete;
 an existing ``OUT`` is replaced only with ``--overwrite``.
 """
@@ -47,6 +53,7 @@ import numpy as np
 
 from deepfusenet.runtime.windows import extract_windows, window_origins
 from preprocessing.image_io import read_mask_ids, resize_square
+from preprocessing.registration_file import Registration, load_registered_scene, read_registration
 from preprocessing.scene_io import Scene, discover_scenes, load_scene, staged_folder, write_png
 
 SPLITS = ("train", "val", "test")
@@ -272,6 +279,7 @@ def build_patches(
     patch_size: int | None = None,
     seed: int = 0,
     overwrite: bool = False,
+    registration: Registration | None = None,
 ) -> dict:
     """Cut labelled scenes into a plants18-layout patch dataset (see module docstring).
 
@@ -290,6 +298,8 @@ def build_patches(
     patch_size : resize written patches to this side (None: keep ``window``)
     seed : seed of the ``max_per_class`` choice
     overwrite : replace an existing ``out``
+    registration : warp each thermal frame onto its visual frame before cutting
+        (:func:`preprocessing.registration_file.read_registration`); None: the frames as stored
 
     Returns
     -------
@@ -299,7 +309,8 @@ def build_patches(
     ------
     ValueError
         Bad scenes (see :func:`discover_scenes`), unknown scene names in ``splits``, a scene smaller
-        than the window, a mask/visual/IR size mismatch, an existing ``out`` without ``overwrite``.
+        than the window, a mask/visual/IR size mismatch, an existing ``out`` without ``overwrite``;
+        frames other than those registered, or class ids with an O-D rig's registration.
     """
     out = Path(out)
     if window <= 0 or stride <= 0:
@@ -324,6 +335,12 @@ def build_patches(
         raise ValueError(
             "no scene is in the train split; give --split train:... or --split-fractions"
         )
+    unwraps = registration is not None and registration.omni is not None
+    if unwraps and class_ids is not None:
+        raise ValueError(
+            f"--registration {registration.path} unwraps O-D frames and --class-ids masks are not "
+            "unwrapped; use binary masks, or register frames already unwrapped"
+        )
     rng = np.random.default_rng(seed)
     with staged_folder(out, replace=True) as staging:
         counts: dict[str, dict[str, int]] = {}
@@ -331,7 +348,11 @@ def build_patches(
             chosen: dict[str, list[tuple[Scene, int, int]]] = {}
             for name in members:
                 scene = scenes[name]
-                mask = read_mask_ids(scene.mask)
+                mask = (
+                    load_registered_scene(scene, registration).mask.astype(np.uint8)
+                    if unwraps  # the mask in the panorama the windows are cut from
+                    else read_mask_ids(scene.mask)
+                )
                 height, width = mask.shape
                 origins = (
                     window_origins(height, width, window, stride)
@@ -359,7 +380,7 @@ def build_patches(
                     picks = [picks[i] for i in keep]
                 counts[split][label] = len(picks)
                 chosen[label] = picks
-            _write_split(staging, split, chosen, window, patch_size)
+            _write_split(staging, split, chosen, window, patch_size, registration)
         class_names = sorted({label for split in counts.values() for label in split})
         manifest = {
             "scenes": str(Path(scenes_root).resolve()),
@@ -378,12 +399,19 @@ def build_patches(
             "classes": class_names,
             "counts": counts,
         }
+        if registration is not None:
+            manifest["registration"] = registration.summary()
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 
 
 def _write_split(
-    staging: Path, split: str, chosen: dict, window: int, patch_size: int | None
+    staging: Path,
+    split: str,
+    chosen: dict,
+    window: int,
+    patch_size: int | None,
+    registration: Registration | None,
 ) -> None:
     """Write the chosen windows of one split, reading each scene once."""
     by_scene: dict[str, list[tuple[str, int, int]]] = {}
@@ -393,7 +421,11 @@ def _write_split(
             by_scene.setdefault(scene.name, []).append((label, row, col))
             scenes[scene.name] = scene
     for name, picks in sorted(by_scene.items()):
-        loaded = load_scene(scenes[name])
+        loaded = (
+            load_scene(scenes[name])
+            if registration is None
+            else load_registered_scene(scenes[name], registration)
+        )
         visual = loaded.visual
         thermal = np.clip(np.rint(loaded.ir), 0, 255).astype(np.uint8)
         for label, row, col in picks:
@@ -450,6 +482,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--patch-size", type=int, help="resize written patches to this side (default: window)"
     )
+    parser.add_argument(
+        "--registration",
+        type=Path,
+        help="reg.json of python -m preprocessing.register: warp thermal frames onto visual ones",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     return parser
@@ -492,6 +529,9 @@ def main(argv: list[str] | None = None) -> int:
             patch_size=args.patch_size,
             seed=args.seed,
             overwrite=args.overwrite,
+            registration=None
+            if args.registration is None
+            else read_registration(args.registration),
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

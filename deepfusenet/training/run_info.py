@@ -11,7 +11,8 @@ Format versions:
   ``label_region`` existed have neither key; they are read as version 1 with ``label_region`` =
   ``None`` (the model was labelled by whole windows). The ``segment_*`` keys (the dense
   segmenter of the ``segment`` stage) were added later in version 1; files without them are read
-  with every ``segment_*`` = ``None`` (no segmenter).
+  with every ``segment_*`` = ``None`` (no segmenter). ``registration`` (the ``reg.json`` the
+  segmenter was trained with) came later still; files without it read ``None`` (no warp).
 
 This module imports no TensorFlow or Keras (only the standard library and
 :mod:`preprocessing.atomic_io`), so reading a run folder costs no TensorFlow start-up.
@@ -49,6 +50,8 @@ SEGMENT_FIELDS = (
     "segment_precision",
     "segment_scenes",
     "segment_split",
+    # the segment stage is the one that reads scenes through a registration
+    "registration",
 )
 _MISSING_HINT = "it is written by `python train.py --out RUN` into the run folder"
 
@@ -89,6 +92,10 @@ class RunInfo:
     segment_precision : the segmenter's training precision, ``fp32`` or ``bf16``
     segment_scenes : the scene folder it was trained on (absolute path)
     segment_split : scene names per split, ``{"train": [...], "val": [...], "test": [...]}``
+    registration : the contents of the ``reg.json`` (``python -m preprocessing.register``) whose
+        warp aligned every thermal frame onto its visual frame before the segmenter saw it;
+        ``None``: the frames as stored. Export copies it into the ONNX metadata, so the runtime
+        applies the same warp.
     format_version : the ``run.json`` format (:data:`FORMAT_VERSION`; see the module docstring)
     """
 
@@ -111,6 +118,7 @@ class RunInfo:
     segment_precision: str | None = None
     segment_scenes: str | None = None
     segment_split: dict[str, list[str]] | None = None
+    registration: dict[str, Any] | None = None
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -160,6 +168,10 @@ class RunInfo:
                 "segment_split",
                 {key: list(names) for key, names in self.segment_split.items()},
             )
+        if self.registration is not None:
+            from preprocessing.registration_file import parse_registration
+
+            parse_registration(self.registration, "run.json registration")
         if self.format_version != FORMAT_VERSION:
             raise ValueError(
                 f"format_version {self.format_version!r}: this kit reads run.json format "
@@ -177,6 +189,8 @@ class RunInfo:
         if self.segment_threshold is None:
             # a run without a segmenter writes the keys it always wrote
             values = {key: value for key, value in values.items() if key not in SEGMENT_FIELDS}
+        if values.get("registration", 0) is None:
+            del values["registration"]  # the keys a run without a warp always wrote
         ordered = {"format_version": values.pop("format_version"), **values}
         for key in ("classes", "vegetation_classes", "stages"):
             ordered[key] = list(ordered[key])

@@ -46,6 +46,7 @@ from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
 from deepfusenet.training.trainer import configure_precision
 from preprocessing import metrics
 from preprocessing.figures import save_figure
+from preprocessing.registration_file import read_registration
 from preprocessing.scene_io import overlay
 
 MODEL_FILE = "segmenter.keras"
@@ -76,6 +77,8 @@ class SegmentConfig:
     seed : crops, augmentation and initialisation
     augment : augmentation ranges, or None
     overlays : number of test frames drawn in ``plots/``
+    registration : a ``reg.json`` (``python -m preprocessing.register``) warping every thermal
+        frame onto its visual frame before training and scoring; None: the frames as stored
     """
 
     scenes: Path
@@ -96,6 +99,7 @@ class SegmentConfig:
     seed: int = 0
     augment: AugmentParams | None = field(default=DEFAULT_AUGMENT)
     overlays: int = 3
+    registration: Path | None = None
 
 
 def predict_probabilities(model: keras.Model, frames: list[SceneFrames]) -> list[np.ndarray]:
@@ -240,7 +244,8 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
     timings: dict[str, float] = {}
     out = Path(config.out)
     started = time.perf_counter()
-    split = split_scene_frames(config.scenes, config.split)
+    registration = None if config.registration is None else read_registration(config.registration)
+    split = split_scene_frames(config.scenes, config.split, registration=registration)
     _check_config(config, split)
     timings["load"] = time.perf_counter() - started
     log(
@@ -333,6 +338,7 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
         keras.mixed_precision.set_dtype_policy(previous_policy)
     settings = asdict(config)
     settings.update(scenes=str(config.scenes), out=str(config.out))
+    settings["registration"] = None if registration is None else registration.summary()
     settings["augment"] = asdict(config.augment) if config.augment is not None else None
     return {
         "model": str(model_path),

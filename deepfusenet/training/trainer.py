@@ -117,6 +117,7 @@ SEGMENT_RESUME_INVARIANTS = (
     "freeze_blocks",
     "modality_dropout",
     "segment_precision",
+    "registration",
 )
 # files a finished stage no longer needs (beside its checkpoints)
 STAGE_LEFTOVERS = {"segment": ["segmenter_best.keras"]}
@@ -158,6 +159,8 @@ class TrainConfig:
     freeze_blocks: int = 2
     modality_dropout: float = 0.0
     segment_precision: str = "bf16"
+    # reg.json warping the segment stage's thermal frames onto the visual ones (None: as stored)
+    registration: str | None = None
 
 
 class RunError(ValueError):
@@ -356,6 +359,10 @@ class Training:
                 f"{config.segment_scenes}; the segment stage trains on train, chooses its "
                 "threshold on val and reports test"
             )
+        if config.registration is not None:  # a bad reg.json fails before any stage runs
+            from preprocessing.registration_file import read_registration
+
+            read_registration(config.registration)
         return {split: chosen[split] for split in ("train", "val", "test")}
 
     def _vegetation_classes(self, requested: list[str] | None) -> list[str]:
@@ -835,6 +842,7 @@ class Training:
                 precision=config.segment_precision,
                 resume=config.resume,
                 seed=config.seed,
+                registration=None if config.registration is None else Path(config.registration),
             ),
             log=self.log,
         )
@@ -857,6 +865,9 @@ class Training:
             "segment_precision": config.segment_precision,
             "segment_scenes": str(Path(config.segment_scenes).resolve()),
             "segment_split": names,
+            "registration": None
+            if config.registration is None
+            else json.loads(Path(config.registration).read_text(encoding="utf-8")),
         }
         self.run_info().write(self.run.root / RUN_FILE)
 

@@ -99,3 +99,35 @@ def test_a_mask_of_another_size_names_the_file(tmp_path):
     cv2.imwrite(str(root / "masks" / "002.png"), np.zeros((10, 10), np.uint8))
     with pytest.raises(ValueError, match="002.png"):
         split_scene_frames(root, "train:1-6")
+
+
+def test_a_registration_warps_the_thermal_frames_before_any_crop(tmp_path):
+    import json
+
+    from preprocessing.image_io import read_thermal
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION, read_registration
+
+    root = write_scenes(tmp_path / "scenes", count=3)
+    matrix = [[1.0, 0.0, -5.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]
+    (tmp_path / "reg.json").write_text(json.dumps({
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": [40, 48],
+        "thermal_shape": [40, 48], "omni": None, "pairs": {"001": {"matrix": matrix}},
+    }))  # fmt: skip
+    registration = read_registration(tmp_path / "reg.json")
+    plain = split_scene_frames(root, "train:1-2,val:3")
+    warped = split_scene_frames(root, "train:1-2,val:3", registration=registration)
+    thermal = read_thermal(root / "ir" / "003.png")
+    expected = cv2.warpPerspective(thermal, np.array(matrix), (48, 40), flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    frame = warped["val"][0]
+    assert np.allclose(frame.thermal[..., 0], expected) and np.allclose(
+        frame.thermal[..., 2], expected
+    )
+    assert not np.allclose(frame.thermal, plain["val"][0].thermal)
+    assert np.array_equal(frame.visual, plain["val"][0].visual)  # visual and mask stay as stored
+    assert np.array_equal(frame.mask, plain["val"][0].mask)
+    other = tmp_path / "other.json"
+    other.write_text((tmp_path / "reg.json").read_text().replace("[40, 48]", "[20, 24]"))
+    with pytest.raises(ValueError, match="made for thermal frames of 24x20"):
+        split_scene_frames(root, "train:1-2,val:3", registration=read_registration(other))

@@ -71,3 +71,20 @@ def test_inconsistent_runs_are_refused():
         info(RunInfo.from_dict(RUN), image_size=64)
     with pytest.raises(ValueError, match="no vegetation class given"):
         info(RunInfo.from_dict({**RUN, "vegetation_classes": []}))
+
+
+def test_the_registration_is_copied_and_read_back_by_the_runtime():
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+
+    matrix = [[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    document = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": None, "thermal_shape": None,
+        "omni": None, "pairs": {"a": {"matrix": matrix}},
+    }  # fmt: skip
+    facts = {"segment_threshold": 0.5, "registration": document}
+    made = info(RunInfo.from_dict({**RUN, **facts}))
+    assert made.registration == document
+    back = ModelInfo.from_props(made.to_props())
+    assert back.warp("m.onnx").matrix.tolist() == matrix
+    assert info(RunInfo.from_dict(RUN)).registration is None

@@ -280,3 +280,46 @@ def test_cli_segmenter_threshold_from_val_scenes_or_refused(tmp_path, capsys):
     settings = strict_json(tmp_path / "out" / "table.json")["settings"]
     assert f"chosen on {val.resolve()}" in settings["segment_threshold_source"]
     assert 0.05 <= settings["segment_threshold"] <= 0.95
+
+
+def test_registration_aligns_the_ir_frames_for_every_method(tmp_path, capsys):
+    from preprocessing.image_io import read_thermal
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION, read_registration
+
+    scenes, _ = make_scenes(tmp_path / "scenes", count=2)
+    for path in sorted((scenes / "ir").iterdir()):  # the thermal camera sees everything 6 px right
+        ir = read_thermal(path)
+        shifted = np.concatenate([ir[:, :6], ir[:, :-6]], axis=1)
+        write_scene(tmp_path / "tmp", path.stem, np.zeros((*SHAPE, 3), np.uint8),
+                    np.clip(shifted, 0, 255).astype(np.uint8), np.zeros(SHAPE, np.uint8))  # fmt: skip
+        (tmp_path / "tmp" / "ir" / path.name).replace(path)
+    matrix = [[1.0, 0.0, -6.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    reg = tmp_path / "reg.json"
+    reg.write_text(json.dumps({
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": list(SHAPE),
+        "thermal_shape": list(SHAPE), "omni": None, "pairs": {"scene_0": {"matrix": matrix}},
+    }))  # fmt: skip
+    run = save_tiny_run(tmp_path / "run")
+    argv = ["--run", str(run), "--scenes", str(scenes), "--window", "8", "--overlays", "0"]
+    assert main([*argv, "--out", str(tmp_path / "raw")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "reg"), "--registration", str(reg)]) == 0
+    raw, registered = (
+        strict_json(tmp_path / "raw" / "table.json"),
+        strict_json(tmp_path / "reg" / "table.json"),
+    )
+    assert registered["settings"]["registration"]["file"] == str(reg)
+    assert "registration" not in raw["settings"]
+
+    # a classifier that sees the plants in the thermal frame only: right again once aligned
+    def cool_share(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
+        share = (thermal[..., 0] < 140).mean(axis=(1, 2))
+        return np.stack([share, 1.0 - share], axis=1)
+
+    cool = WindowClassifier(cool_share, ["vegetation", "non_vegetation"], ["vegetation"], 8, "cool")
+    ious = [
+        compare_scenes(cool, scenes, tmp_path / name, window=8, stride=2, n_overlays=0,
+                       registration=registration)["methods"]["deepfusenet"]["pooled"]["iou"]
+        for name, registration in (("a", None), ("b", read_registration(reg)))
+    ]  # fmt: skip
+    assert ious[1] > ious[0] + 0.1, ious

@@ -266,3 +266,55 @@ def test_label_region_labels_by_the_window_centre(tmp_path):
             splits={"train": ["001"]},
             label_region=9,
         )
+
+
+def _registration(path: Path, shift_columns: float, shape=SIZE) -> Path:
+    """A fixed rig's reg.json: ``visual column = thermal column - shift_columns``."""
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+
+    matrix = [[1.0, 0.0, -shift_columns], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    path.write_text(json.dumps({
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": list(shape),
+        "thermal_shape": list(shape), "omni": None, "pairs": {"001": {"matrix": matrix}},
+    }))  # fmt: skip
+    return path
+
+
+def test_registration_cuts_windows_from_the_warped_thermal(tmp_path):
+    for number in (1, 2):
+        visual = np.zeros((*SIZE, 3), np.uint8)
+        ir = np.tile((np.arange(SIZE[1]) * 10).astype(np.uint8), (SIZE[0], 1))  # column-coded
+        mask = np.zeros(SIZE, np.uint8)
+        mask[:, :8] = 255
+        write_scene(tmp_path / "scenes", f"{number:03d}", visual, ir, mask)
+    reg = _registration(tmp_path / "reg.json", 8.0)
+    argv = ["--scenes", str(tmp_path / "scenes"), "--window", "8", "--split", "train:1,val:2"]
+    assert main([*argv, "--out", str(tmp_path / "plain")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "reg"), "--registration", str(reg)]) == 0
+    plain, registered = (
+        tmp_path / "plain" / "IRimages" / "train",
+        tmp_path / "reg" / "IRimages" / "train",
+    )
+
+    def patch(root, label, col):
+        return cv2.imread(str(root / label / f"001_r00000_c{col:05d}.png"), cv2.IMREAD_UNCHANGED)
+
+    # the registered window at column 0 shows what the thermal camera saw 8 columns right
+    assert np.array_equal(patch(registered, "vegetation", 0), patch(plain, "non_vegetation", 8))
+    assert not np.array_equal(patch(registered, "vegetation", 0), patch(plain, "vegetation", 0))
+    # the visual patches and the labels (the mask lives in the visual frame) do not move
+    assert files_of(tmp_path / "plain") == [
+        tmp_path / "plain" / p.relative_to(tmp_path / "reg") for p in files_of(tmp_path / "reg")
+    ]
+    manifest = json.loads((tmp_path / "reg" / "patches.json").read_text())
+    assert manifest["registration"]["file"] == str(reg)
+    assert "registration" not in json.loads((tmp_path / "plain" / "patches.json").read_text())
+
+
+def test_registration_of_other_frames_is_refused(tmp_path, capsys):
+    make_scenes(tmp_path / "scenes", 2)
+    reg = _registration(tmp_path / "reg.json", 0.0, shape=(32, 32))
+    argv = ["--scenes", str(tmp_path / "scenes"), "--window", "8", "--split", "train:1,val:2"]
+    assert main([*argv, "--out", str(tmp_path / "o"), "--registration", str(reg)]) == 2
+    assert "made for thermal frames of 32x32" in capsys.readouterr().err

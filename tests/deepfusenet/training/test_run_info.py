@@ -220,3 +220,27 @@ def test_malformed_patches_json_names_the_file(tmp_path, text, message):
     (tmp_path / "patches.json").write_text(text)
     with pytest.raises(RunError, match=r"patches\.json.*" + message):
         dataset_label_region(tmp_path)
+
+
+def _registration_document() -> dict:
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+
+    matrix = [[1.0, 0.0, -3.0], [0.0, 1.0, 2.0], [0.0, 0.0, 1.0]]
+    return {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": [24, 32],
+        "thermal_shape": [24, 32], "omni": None, "pairs": {"a": {"matrix": matrix}},
+    }  # fmt: skip
+
+
+def test_registration_round_trips_and_older_files_read_none(tmp_path):
+    document = _registration_document()
+    run = RunInfo.from_dict({**OLD_RUN, **SEGMENT, "registration": document})
+    path = run.write(tmp_path / "run.json")
+    assert RunInfo.read(path).registration == document
+    assert json.loads(path.read_text())["registration"] == document
+    plain = RunInfo.from_dict({**OLD_RUN, **SEGMENT})
+    assert plain.registration is None
+    assert "registration" not in json.loads(plain.write(tmp_path / "plain.json").read_text())
+    with pytest.raises(RunInfoError, match="registration.*not a registration file"):
+        RunInfo.from_dict({**OLD_RUN, **SEGMENT, "registration": {"matrix": []}})
