@@ -32,6 +32,17 @@ def test_segment_stage_records_the_registration_in_run_json(scene_sample, tmp_pa
     run = json.loads((out / "run.json").read_text())
     assert run["registration"] == document
     assert json.loads((out / "args.json").read_text())["registration"] == str(tmp_path / "reg.json")
+    # export carries it into the ONNX metadata; the runtime applies it without being told
+    import export
+    from deepfusenet.runtime.vegetation_runtime import main as runtime_main
+
+    onnx_file = tmp_path / "m.onnx"
+    assert export.main(["--model", str(out / "segmenter.keras"), "--out", str(onnx_file)]) == 0
+    scenes = scene_sample / "scenes"
+    argv = ["--model", str(onnx_file), "--visual", str(scenes / "visual")]
+    assert runtime_main([*argv, "--thermal", str(scenes / "ir"), "--out", str(tmp_path / "o")]) == 0
+    applied = json.loads((tmp_path / "o" / "timing.json").read_text())["summary"]["registration"]
+    assert applied["source"] == "model metadata" and applied["matrix"] == document["matrix"]
 
 
 def test_a_malformed_registration_is_refused_before_training(scene_sample, tmp_path, capsys):  # noqa: F811

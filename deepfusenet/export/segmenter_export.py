@@ -37,6 +37,7 @@ from deepfusenet.runtime import onnx_metadata
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RunInfo
 from preprocessing import metrics
+from preprocessing.registration_file import Registration
 
 MIN_LABEL_AGREEMENT = 0.995
 MAX_IOU_DROP = 0.005
@@ -255,12 +256,12 @@ def vegetation_of(output: np.ndarray, info: ModelInfo) -> np.ndarray:
     return output[..., info.vegetation_indices].sum(axis=-1)
 
 
-def _scene_frames(root: Path | None):
+def _scene_frames(root: Path | None, registration: Registration | None = None):
     from deepfusenet.data.scene_pipeline import load_scene_frames
 
     if root is None or not (root / "masks").is_dir():
         return None
-    return load_scene_frames(root)
+    return load_scene_frames(root, registration=registration)
 
 
 def run_split_spec(run: RunInfo) -> str | None:
@@ -271,7 +272,11 @@ def run_split_spec(run: RunInfo) -> str | None:
 
 
 def collect_segment_samples(
-    root: Path | None, split: str | None, options: exporter.ExportOptions, crop: int
+    root: Path | None,
+    split: str | None,
+    options: exporter.ExportOptions,
+    crop: int,
+    registration: Registration | None = None,
 ) -> SegmentSamples:
     """Full test frames (with masks) and training crops of the run's scenes, else generated frames.
 
@@ -282,10 +287,11 @@ def collect_segment_samples(
         the frames are then spread over all scenes)
     options : ``verify_pairs`` caps the number of frames, ``calibration_pairs`` the crops
     crop : side of the calibration crops (the run's training crop, ``run.image_size``)
+    registration : the run's warp (:meth:`ModelInfo.warp`), so the frames are those it trained on
     """
     from deepfusenet.data.scene_pipeline import random_crops, split_scene_frames
 
-    frames = _scene_frames(root)
+    frames = _scene_frames(root, registration)
     if frames is None:
         why = "run.json names no scenes" if root is None else f"{root} is not a scene folder"
         rng = np.random.default_rng(options.seed)
@@ -306,7 +312,7 @@ def collect_segment_samples(
             None,
             "the run's split is unknown: pass --split to name its training and test scenes",
         )
-    parts = split_scene_frames(root, split)
+    parts = split_scene_frames(root, split, registration=registration)
     test = exporter.spread(parts.get("test", []), options.verify_pairs)
     if not test:
         raise ValueError(f"--split {split!r} names no test scenes of {root}; name test:...")
@@ -375,7 +381,10 @@ def export_segmenter(
     )
     split = options.split or run_split_spec(run)
     root = options.data or (Path(run.segment_scenes) if run.segment_scenes else None)
-    samples = collect_segment_samples(root, split, options, crop=run.segment_crop or run.image_size)
+    samples = collect_segment_samples(
+        root, split, options, crop=run.segment_crop or run.image_size,
+        registration=info.warp(str(run_path)),
+    )  # fmt: skip
     staged: list[exporter.Staged] = []
     try:
         proto = segmenter_to_onnx(model, opset=options.opset, source=str(options.model))
