@@ -9,16 +9,11 @@ from test_train import SEGMENT_TINY, scene_sample  # noqa: F401 - the fixture
 
 import train
 from preprocessing.image_io import read_thermal
-from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+from tests.preprocessing.registration_cases import rig_document
 
 
 def _document(shape) -> dict:
-    matrix = [[1.0, 0.0, -2.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]]
-    return {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": list(shape),
-        "thermal_shape": list(shape), "omni": None, "pairs": {"scene_000_day": {"matrix": matrix}},
-    }  # fmt: skip
+    return rig_document([[1.0, 0.0, -2.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]], shape)
 
 
 @pytest.mark.slow

@@ -90,3 +90,17 @@ def generator_pair(
     )
     truth = np.linalg.inv(np.vstack([colour_to_thermal, (0.0, 0.0, 1.0)]))
     return visual, normalise_thermal(thermal), truth, scene.labels
+
+
+def rig_document(matrix, shape: tuple[int, int] | None) -> dict:
+    """A fixed rig's ``reg.json`` contents: one (3, 3) thermal -> visual ``matrix`` for frames of
+    ``shape`` (H, W; both cameras; None: any size), as ``python -m preprocessing.register`` writes."""
+    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+
+    matrix = [list(map(float, row)) for row in matrix]
+    size = None if shape is None else [int(shape[0]), int(shape[1])]
+    return {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
+        "per_frame": False, "matrix": matrix, "visual_shape": size, "thermal_shape": size,
+        "omni": None, "pairs": {"a": {"matrix": matrix}},
+    }  # fmt: skip

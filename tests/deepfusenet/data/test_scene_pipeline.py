@@ -105,15 +105,12 @@ def test_a_registration_warps_the_thermal_frames_before_any_crop(tmp_path):
     import json
 
     from preprocessing.image_io import read_thermal
-    from preprocessing.registration_file import FORMAT, FORMAT_VERSION, read_registration
+    from preprocessing.registration_file import read_registration
+    from tests.preprocessing.registration_cases import rig_document
 
     root = write_scenes(tmp_path / "scenes", count=3)
     matrix = [[1.0, 0.0, -5.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]
-    (tmp_path / "reg.json").write_text(json.dumps({
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": [40, 48],
-        "thermal_shape": [40, 48], "omni": None, "pairs": {"001": {"matrix": matrix}},
-    }))  # fmt: skip
+    (tmp_path / "reg.json").write_text(json.dumps(rig_document(matrix, (40, 48))))
     registration = read_registration(tmp_path / "reg.json")
     plain = split_scene_frames(root, "train:1-2,val:3")
     warped = split_scene_frames(root, "train:1-2,val:3", registration=registration)

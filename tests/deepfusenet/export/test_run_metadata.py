@@ -74,14 +74,10 @@ def test_inconsistent_runs_are_refused():
 
 
 def test_the_registration_is_copied_and_read_back_by_the_runtime():
-    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+    from tests.preprocessing.registration_cases import rig_document
 
     matrix = [[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    document = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": None, "thermal_shape": None,
-        "omni": None, "pairs": {"a": {"matrix": matrix}},
-    }  # fmt: skip
+    document = rig_document(matrix, None)
     facts = {"segment_threshold": 0.5, "registration": document}
     made = info(RunInfo.from_dict({**RUN, **facts}))
     assert made.registration == document

@@ -284,7 +284,8 @@ def test_cli_segmenter_threshold_from_val_scenes_or_refused(tmp_path, capsys):
 
 def test_registration_aligns_the_ir_frames_for_every_method(tmp_path, capsys):
     from preprocessing.image_io import read_thermal
-    from preprocessing.registration_file import FORMAT, FORMAT_VERSION, read_registration
+    from preprocessing.registration_file import read_registration
+    from tests.preprocessing.registration_cases import rig_document
 
     scenes, _ = make_scenes(tmp_path / "scenes", count=2)
     for path in sorted((scenes / "ir").iterdir()):  # the thermal camera sees everything 6 px right
@@ -295,11 +296,7 @@ def test_registration_aligns_the_ir_frames_for_every_method(tmp_path, capsys):
         (tmp_path / "tmp" / "ir" / path.name).replace(path)
     matrix = [[1.0, 0.0, -6.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     reg = tmp_path / "reg.json"
-    reg.write_text(json.dumps({
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": list(SHAPE),
-        "thermal_shape": list(SHAPE), "omni": None, "pairs": {"scene_0": {"matrix": matrix}},
-    }))  # fmt: skip
+    reg.write_text(json.dumps(rig_document(matrix, SHAPE)))
     run = save_tiny_run(tmp_path / "run")
     argv = ["--run", str(run), "--scenes", str(scenes), "--window", "8", "--overlays", "0"]
     assert main([*argv, "--out", str(tmp_path / "raw")]) == 0

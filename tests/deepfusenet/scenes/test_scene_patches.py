@@ -270,14 +270,10 @@ def test_label_region_labels_by_the_window_centre(tmp_path):
 
 def _registration(path: Path, shift_columns: float, shape=SIZE) -> Path:
     """A fixed rig's reg.json: ``visual column = thermal column - shift_columns``."""
-    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+    from tests.preprocessing.registration_cases import rig_document
 
     matrix = [[1.0, 0.0, -shift_columns], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    path.write_text(json.dumps({
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": list(shape),
-        "thermal_shape": list(shape), "omni": None, "pairs": {"001": {"matrix": matrix}},
-    }))  # fmt: skip
+    path.write_text(json.dumps(rig_document(matrix, shape)))
     return path
 
 

@@ -223,14 +223,9 @@ def test_malformed_patches_json_names_the_file(tmp_path, text, message):
 
 
 def _registration_document() -> dict:
-    from preprocessing.registration_file import FORMAT, FORMAT_VERSION
+    from tests.preprocessing.registration_cases import rig_document
 
-    matrix = [[1.0, 0.0, -3.0], [0.0, 1.0, 2.0], [0.0, 0.0, 1.0]]
-    return {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "model": "translation",
-        "per_frame": False, "matrix": matrix, "visual_shape": [24, 32],
-        "thermal_shape": [24, 32], "omni": None, "pairs": {"a": {"matrix": matrix}},
-    }  # fmt: skip
+    return rig_document([[1.0, 0.0, -3.0], [0.0, 1.0, 2.0], [0.0, 0.0, 1.0]], (24, 32))
 
 
 def test_registration_round_trips_and_older_files_read_none(tmp_path):
