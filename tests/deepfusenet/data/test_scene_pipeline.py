@@ -112,3 +112,32 @@ def test_a_mask_with_more_than_two_values_names_the_file(tmp_path):
         load_scene_frames(tmp_path)
     cv2.imwrite(str(tmp_path / "masks" / "s0.png"), (grey > 0).astype(np.uint8) * 255)
     assert load_scene_frames(tmp_path)[0].mask.max() == 1
+
+
+def test_a_registration_warps_the_thermal_frames_before_any_crop(tmp_path):
+    import json
+
+    from preprocessing.image_io import read_thermal
+    from preprocessing.registration_file import read_registration
+    from tests.preprocessing.registration_cases import rig_document
+
+    root = write_scenes(tmp_path / "scenes", count=3)
+    matrix = [[1.0, 0.0, -5.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]
+    (tmp_path / "reg.json").write_text(json.dumps(rig_document(matrix, (40, 48))))
+    registration = read_registration(tmp_path / "reg.json")
+    plain = split_scene_frames(root, "train:1-2,val:3")
+    warped = split_scene_frames(root, "train:1-2,val:3", registration=registration)
+    thermal = read_thermal(root / "ir" / "003.png")
+    expected = cv2.warpPerspective(thermal, np.array(matrix), (48, 40), flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    frame = warped["val"][0]
+    assert np.allclose(frame.thermal[..., 0], expected) and np.allclose(
+        frame.thermal[..., 2], expected
+    )
+    assert not np.allclose(frame.thermal, plain["val"][0].thermal)
+    assert np.array_equal(frame.visual, plain["val"][0].visual)  # visual and mask stay as stored
+    assert np.array_equal(frame.mask, plain["val"][0].mask)
+    other = tmp_path / "other.json"
+    other.write_text((tmp_path / "reg.json").read_text().replace("[40, 48]", "[20, 24]"))
+    with pytest.raises(ValueError, match="made for thermal frames of 24x20"):
+        split_scene_frames(root, "train:1-2,val:3", registration=read_registration(other))

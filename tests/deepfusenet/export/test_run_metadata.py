@@ -71,3 +71,16 @@ def test_inconsistent_runs_are_refused():
         info(RunInfo.from_dict(RUN), image_size=64)
     with pytest.raises(ValueError, match="no vegetation class given"):
         info(RunInfo.from_dict({**RUN, "vegetation_classes": []}))
+
+
+def test_the_registration_is_copied_and_read_back_by_the_runtime():
+    from tests.preprocessing.registration_cases import rig_document
+
+    matrix = [[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    document = rig_document(matrix, None)
+    facts = {"segment_threshold": 0.5, "registration": document}
+    made = info(RunInfo.from_dict({**RUN, **facts}))
+    assert made.registration == document
+    back = ModelInfo.from_props(made.to_props())
+    assert back.warp("m.onnx").matrix.tolist() == matrix
+    assert info(RunInfo.from_dict(RUN)).registration is None
