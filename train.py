@@ -4,7 +4,12 @@ With no arguments every stage (bottleneck, autoencoder, finetune, fuse on the sa
 patches, generated into ``plants18/sample`` if missing; segment, the dense segmenter, on the
 sample's scenes) is trained and the run folder is
 ``runs/<UTC timestamp>``; ``runs/latest`` is then a symbolic link to it. ``--resume`` without
-``--out`` continues ``runs/latest``.
+``--out`` continues ``runs/latest``. ``--resume`` restores the run's recorded settings
+(``RUN/args.json``): ``python train.py --resume --out RUN`` alone continues it; options given
+explicitly that conflict with the recorded ones are refused, by name.
+
+``--weights auto`` (the default) uses ImageNet when Keras has the file cached or can download
+it, otherwise random initialisation; one line at the start and at the end says which.
 
 Other modes:
 
@@ -80,8 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     model.add_argument(
         "--weights",
-        default="imagenet",
-        help="imagenet (download), none (random) or a .h5/.weights.h5/.keras file of the base",
+        default="auto",
+        help="auto (ImageNet when cached or downloadable, otherwise random initialisation), "
+        "imagenet (download; fails offline), none (random) or a .h5/.weights.h5/.keras file of "
+        "the base",
     )
     model.add_argument("--image-size", type=int, default=224, help="input side S in pixels")
 
@@ -179,7 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="run folder (default: runs/<UTC timestamp>; with --resume: runs/latest)",
     )
-    run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    run.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run in --out with its recorded settings (args.json)",
+    )
+    run.add_argument(
+        "--restart-stage",
+        nargs="+",
+        default=[],
+        choices=STAGES,
+        metavar="STAGE",
+        help="with --resume: drop these stages' epoch checkpoints and train them from epoch 0",
+    )
     run.add_argument(
         "--cache-dir",
         type=Path,
@@ -219,11 +238,108 @@ def _link_latest(out: Path) -> None:
         print(f"note: could not update runs/latest ({error})", file=sys.stderr)
 
 
-def config_from_args(args: argparse.Namespace):
-    """TrainConfig from parsed arguments (resolving --data and --out defaults)."""
+# TrainConfig fields set by each option (dest) whose name differs from the field's
+OPTION_FIELDS = {
+    "split": "segment_split",
+    "no_deterministic": "deterministic",
+    "quiet": "verbose",
+    "restart_stage": "restart_stages",
+    **{f"{name}_epochs": f"epochs:{name}" for name in EPOCH_OPTIONS},
+}
+# fields a resumed run may change (how long and how it runs, which stages, not what it trains)
+RESUMABLE_CHANGES = (
+    "out",
+    "resume",
+    "stages",
+    "epochs",
+    "verbose",
+    "strategy",
+    "cache_dir",
+    "restart_stages",
+)
+PATH_FIELDS = ("data", "segment_scenes")
+
+
+def explicit_options(argv: list[str]) -> dict[str, str]:
+    """``{TrainConfig field: option as typed}`` of the options given explicitly in ``argv``."""
+    parser = build_parser()
+    for action in parser._actions:
+        action.default = argparse.SUPPRESS
+    given = vars(parser.parse_args(argv))
+    options = {
+        action.dest: action.option_strings[-1]
+        for action in parser._actions
+        if action.option_strings
+    }
+    return {OPTION_FIELDS.get(dest, dest): options[dest] for dest in given}
+
+
+def resumed_config(config, recorded: dict, explicit: dict[str, str]):
+    """``config`` with every field not given explicitly taken from the run's ``args.json``.
+
+    Parameters
+    ----------
+    config : TrainConfig from the command line
+    recorded : the interrupted run's ``args.json`` (a TrainConfig as a dict)
+    explicit : :func:`explicit_options` of the command line
+
+    Raises
+    ------
+    ValueError
+        An explicit option conflicts with the recorded setting (the message names each option,
+        the recorded and the given value).
+    """
+    from dataclasses import fields, replace
+
+    def same(name: str, first, second) -> bool:
+        if name in PATH_FIELDS and first is not None and second is not None:
+            return Path(first).resolve() == Path(second).resolve()
+        return first == second
+
+    values = {}
+    conflicts = []
+    for item in fields(config):
+        mine = getattr(config, item.name)
+        if item.name not in recorded or item.name in RESUMABLE_CHANGES and item.name in explicit:
+            values[item.name] = mine
+        elif item.name in explicit and not same(item.name, recorded[item.name], mine):
+            conflicts.append(f"{explicit[item.name]} {mine!r} (recorded: {recorded[item.name]!r})")
+        else:
+            values[item.name] = recorded[item.name]
+    if "epochs" not in explicit and isinstance(recorded.get("epochs"), dict):
+        # --<stage>-epochs given alone change that stage's count, the others stay as recorded
+        values["epochs"] = {
+            **recorded["epochs"],
+            **{
+                key.split(":", 1)[1]: config.epochs[key.split(":", 1)[1]]
+                for key in explicit
+                if key.startswith("epochs:")
+            },
+        }
+    if conflicts:
+        raise ValueError(
+            f"--resume {config.out}: {'; '.join(conflicts)} differ from the interrupted run's "
+            "args.json; leave these options out to continue it as recorded, or start a new run "
+            "with another --out"
+        )
+    values.update(out=config.out, resume=True)
+    return replace(config, **values)
+
+
+def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None = None):
+    """TrainConfig from parsed arguments (resolving --data and --out defaults).
+
+    With ``--resume``, the run's ``args.json`` (when there is one) gives every setting that
+    ``explicit`` (:func:`explicit_options`) does not name (:func:`resumed_config`).
+    """
+    from deepfusenet.training.run_folder import read_json
     from deepfusenet.training.trainer import TrainConfig
 
-    if args.data is None:
+    out = args.out if args.out is not None else _default_out(args.resume)
+    recorded = read_json(Path(out) / "args.json") if args.resume else None
+    if recorded is not None and args.data is None:
+        data = recorded.get("data")  # not the sample unless the run trained on it
+    elif args.data is None:
         from plants18 import ensure_sample
 
         data = ensure_sample()
@@ -236,8 +352,7 @@ def config_from_args(args: argparse.Namespace):
         name: (args.epochs if args.epochs is not None else getattr(args, f"{name}_epochs"))
         for name in EPOCH_OPTIONS
     }
-    out = args.out if args.out is not None else _default_out(args.resume)
-    return TrainConfig(
+    config = TrainConfig(
         data=str(data),
         out=str(out),
         stages=list(args.stages),
@@ -267,7 +382,11 @@ def config_from_args(args: argparse.Namespace):
         freeze_blocks=args.freeze_blocks,
         modality_dropout=args.modality_dropout,
         segment_precision=args.segment_precision,
+        restart_stages=list(args.restart_stage),
     )
+    if recorded is None:
+        return config
+    return resumed_config(config, recorded, explicit or {})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -294,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     from deepfusenet.training.trainer import run_training
 
     try:
-        config = config_from_args(args)
+        config = config_from_args(args, explicit_options(argv))
         print(f"train.py: run folder {config.out}", flush=True)
         started = time.perf_counter()
         metrics = run_training(config)

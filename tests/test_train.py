@@ -129,7 +129,7 @@ def test_imagenet_unavailable_message(tiny_sample, tmp_path, monkeypatch, capsys
 
     monkeypatch.setattr(file_utils, "get_file", offline)
     code = train.main(["--data", str(tiny_sample), "--out", str(tmp_path / "r"), "--image-size",
-                       "32", "--stages", "bottleneck"])  # fmt: skip
+                       "32", "--stages", "bottleneck", "--weights", "imagenet"])  # fmt: skip
     assert code == 2
     err = capsys.readouterr().err
     assert "cannot be downloaded" in err and "--weights PATH" in err and "--weights none" in err
@@ -252,3 +252,135 @@ def test_segment_stage_refuses_missing_scenes_before_training(tiny_sample, tmp_p
     err = capsys.readouterr().err
     assert "scenes" in err and "--segment-scenes DIR" in err
     assert not (tmp_path / "r" / "bottleneck_visual.keras").exists()  # refused before any stage
+
+
+BOTTLENECK_TINY = ["--stages", "bottleneck", "--image-size", "32", "--batch-size", "8", "--quiet"]
+
+
+def test_auto_weights_offline_train_from_random_and_say_so(tiny_sample, tmp_path, monkeypatch,
+                                                           capsys):  # fmt: skip
+    from keras.src.utils import file_utils
+
+    from deepfusenet.training import trainer
+
+    def offline(*args, **kwargs):
+        raise Exception("URL fetch failure: offline")
+
+    titles = []
+    original_plot = trainer.plot_training_curves
+    monkeypatch.setattr(file_utils, "get_file", offline)
+    monkeypatch.setattr(trainer, "plot_training_curves",
+                        lambda h, path, title: titles.append(title) or original_plot(h, path, title))  # fmt: skip
+    out = tmp_path / "run"
+    # no --weights: the default is auto
+    assert train.main(["--data", str(tiny_sample), "--out", str(out), "--epochs", "1",
+                       *BOTTLENECK_TINY]) == 0  # fmt: skip
+    console = capsys.readouterr().out
+    banner = "===== weights: none (ImageNet unavailable) ====="
+    assert console.count(banner) == 2  # at the start and at the end
+    assert console.index(banner) < console.index("stage bottleneck: started")
+    assert console.rindex(banner) > console.index("stage bottleneck: finished")
+    run = json.loads((out / "run.json").read_text())
+    assert (run["weights"], run["weights_requested"]) == ("none", "auto")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["bottleneck_visual"]["weights"] == "none (ImageNet unavailable)"
+    assert titles == ["bottleneck_visual (weights: none (ImageNet unavailable))",
+                      "bottleneck_thermal (weights: none (ImageNet unavailable))"]  # fmt: skip
+
+
+def test_resume_alone_restores_the_recorded_settings_and_refuses_explicit_conflicts(
+    tiny_sample, tmp_path, capsys
+):
+    out = tmp_path / "run"
+    assert train.main(["--data", str(tiny_sample), "--out", str(out), "--epochs", "1",
+                       "--weights", "none", "--seed", "3", *BOTTLENECK_TINY]) == 0  # fmt: skip
+    recorded = json.loads((out / "args.json").read_text())
+    capsys.readouterr()
+    # explicit settings that differ from the run's are refused, by option name
+    code = train.main(["--resume", "--out", str(out), "--image-size", "64", "--seed", "3",
+                       "--backbone", "resnet50"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "--image-size 64 (recorded: 32)" in err and "--backbone 'resnet50'" in err
+    assert "--seed" not in err  # given, but equal to the recorded seed
+    # alone, it continues with the recorded settings (none of train.py's defaults)
+    assert train.main(["--resume", "--out", str(out)]) == 0
+    assert "stage bottleneck: already finished" in capsys.readouterr().out
+    resumed = json.loads((out / "args.json").read_text())
+    assert {k: v for k, v in resumed.items() if k != "resume"} == {
+        k: v for k, v in recorded.items() if k != "resume"
+    }
+    assert (resumed["image_size"], resumed["weights"], resumed["seed"]) == (32, "none", 3)
+
+
+def test_a_checkpoint_record_without_its_model_file_stops_the_run(tiny_sample, tmp_path,
+                                                                  monkeypatch, capsys):  # fmt: skip
+    out = tmp_path / "run"
+    args = ["--data", str(tiny_sample), "--out", str(out), "--epochs", "2", "--weights", "none",
+            *BOTTLENECK_TINY]  # fmt: skip
+    original = checkpointing.EpochCheckpoint.on_epoch_end
+
+    def die_after_first_epoch(self, epoch, logs=None):
+        original(self, epoch, logs)
+        if self.name == "bottleneck_visual" and epoch == 0:
+            raise Interrupted("simulated kill")
+
+    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_after_first_epoch)
+    with pytest.raises(Interrupted):
+        train.main(args)
+    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
+    lost = out / "checkpoints" / "bottleneck_visual-epoch1.keras"
+    lost.unlink()
+    capsys.readouterr()
+    assert train.main(["--resume", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(lost) in err and "--restart-stage bottleneck" in err
+    assert not (out / "bottleneck_visual.keras").exists()  # nothing trained from scratch
+    # restarting the stage deliberately trains it again from epoch 0
+    assert train.main(["--resume", "--out", str(out), "--restart-stage", "bottleneck"]) == 0
+    assert "checkpoints dropped, restarted from epoch 0" in capsys.readouterr().out
+    history = json.loads((out / "history.json").read_text())
+    assert len(history["bottleneck_visual"]["loss"]) == 2
+
+
+@pytest.mark.slow
+def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(tiny_sample, tmp_path):
+    """A real SIGKILL after the first finished bottleneck epoch; ``--resume --out RUN`` alone."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "run"
+    epochs = 12
+    command = [sys.executable, str(Path(train.__file__)), "--data", str(tiny_sample), "--out",
+               str(out), "--weights", "none", "--stages", "bottleneck", "--image-size", "32",
+               "--batch-size", "2", "--quiet", "--epochs", str(epochs)]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(Path(train.__file__).parent)}
+    record = out / "checkpoints" / "bottleneck_visual.json"
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 240
+    try:
+        while not (record.is_file() and json.loads(record.read_text())["epochs_done"] >= 1):
+            assert process.poll() is None, "train.py ended before its first epoch was recorded"
+            assert time.monotonic() < deadline, "no epoch recorded in 240 s"
+            time.sleep(0.02)
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.wait(timeout=60)
+    assert process.returncode == -signal.SIGKILL
+    done = json.loads(record.read_text())["epochs_done"]
+    assert 1 <= done < epochs  # killed mid-stage
+    assert not (out / "bottleneck_visual.keras").exists()
+
+    resumed = subprocess.run([sys.executable, str(Path(train.__file__)), "--resume", "--out",
+                              str(out)], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "bottleneck_visual: resuming after epoch" in resumed.stdout
+    history = json.loads((out / "history.json").read_text())
+    for name in ("bottleneck_visual", "bottleneck_thermal"):
+        assert len(history[name]["loss"]) == epochs  # every epoch, the killed run's included
+    state = json.loads((out / "state.json").read_text())
+    assert state["completed_stages"] == ["bottleneck"]

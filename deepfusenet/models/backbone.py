@@ -11,6 +11,9 @@ under the ``mixed_bfloat16`` policy (bfloat16 cannot hold 0-255 pixels minus a m
 
 Weights (``--weights``):
 
+- ``auto`` (train.py's default): ImageNet when Keras has the file cached (``~/.keras/models/``)
+  or can download it, otherwise random initialisation (:func:`resolve_weights` decides, once per
+  run, and says which);
 - ``imagenet``: the keras.applications download (fails offline: :class:`WeightsUnavailableError`);
 - ``none``: random initialisation;
 - a path to a ``.h5`` / ``.weights.h5`` file of the base, or a ``.keras`` model containing layers
@@ -55,8 +58,38 @@ BACKBONES: dict[str, BackboneSpec] = {
 WEIGHT_SUFFIXES = (".weights.h5", ".h5", ".keras")
 
 
+AUTO = "auto"
+IMAGENET_UNAVAILABLE = "ImageNet unavailable"
+
+
 class WeightsUnavailableError(RuntimeError):
     """The requested pretrained weights cannot be obtained (e.g. no internet for ``imagenet``)."""
+
+
+@dataclass(frozen=True)
+class WeightsChoice:
+    """What ``--weights`` asked for and what the conv bases are initialised from.
+
+    Attributes
+    ----------
+    requested : the validated ``--weights`` value (``auto``, ``imagenet``, ``none`` or a path)
+    resolved : ``imagenet``, ``none`` or the path: what :func:`build_conv_base` is given
+    reason : why ``auto`` fell back to ``none`` (the download error), else ``None``
+    """
+
+    requested: str
+    resolved: str
+    reason: str | None = None
+
+    @property
+    def label(self) -> str:
+        """One line for the console, run.json readers and plot titles.
+
+        ``imagenet``, ``none``, ``none (ImageNet unavailable)`` or the weights file path.
+        """
+        if self.requested == AUTO and self.resolved == "none":
+            return f"none ({IMAGENET_UNAVAILABLE})"
+        return self.resolved
 
 
 def conv_base_name(stream: str, backbone: str) -> str:
@@ -75,11 +108,11 @@ def validate_backbone_name(backbone: str) -> str:
 
 
 def validate_weights(weights: str | Path) -> str:
-    """Check a ``--weights`` value: ``imagenet``, ``none`` or an existing weights/model file.
+    """Check a ``--weights`` value: ``auto``, ``imagenet``, ``none`` or an existing weights file.
 
     Returns
     -------
-    ``"imagenet"``, ``"none"`` or the absolute path as a string.
+    ``"auto"``, ``"imagenet"``, ``"none"`` or the absolute path as a string.
 
     Raises
     ------
@@ -87,17 +120,57 @@ def validate_weights(weights: str | Path) -> str:
         An unknown keyword, a missing file, or a file with an unsupported suffix.
     """
     text = str(weights)
-    if text.lower() in ("imagenet", "none"):
+    if text.lower() in (AUTO, "imagenet", "none"):
         return text.lower()
     path = Path(text).expanduser()
     if not path.name.endswith(WEIGHT_SUFFIXES):
         raise ValueError(
-            f"--weights {text!r}: expected 'imagenet', 'none' or a path ending in "
+            f"--weights {text!r}: expected 'imagenet', 'none', 'auto' or a path ending in "
             f"{', '.join(WEIGHT_SUFFIXES)}"
         )
     if not path.is_file():
         raise ValueError(f"--weights file {path} does not exist; give an existing file or 'none'")
     return str(path.resolve())
+
+
+def resolve_weights(weights: str | Path, backbone: str) -> WeightsChoice:
+    """Decide what ``--weights`` gives: ``auto`` becomes ``imagenet`` or ``none`` here.
+
+    ``auto`` builds the ImageNet conv base once at its smallest input size, through the same
+    keras.applications call :func:`build_conv_base` makes, so a file in Keras' cache
+    (``~/.keras/models/``) or a working download means ``imagenet``; any failure means ``none``
+    with the error as the reason. Other values are only validated.
+
+    Parameters
+    ----------
+    weights : a ``--weights`` value (see :func:`validate_weights`)
+    backbone : one of :data:`BACKBONES`
+
+    Returns
+    -------
+    WeightsChoice
+
+    Raises
+    ------
+    ValueError
+        An invalid ``weights`` or ``backbone`` (:func:`validate_weights`).
+    """
+    requested = validate_weights(weights)
+    if requested != AUTO:
+        return WeightsChoice(requested, requested)
+    backbone = validate_backbone_name(backbone)
+    spec = BACKBONES[backbone]
+    constructor = getattr(keras.applications, spec.constructor_name)
+    try:
+        constructor(
+            include_top=False,
+            weights="imagenet",
+            input_shape=(spec.min_size, spec.min_size, 3),
+            name=f"probe_{backbone}",
+        )
+    except Exception as error:  # keras' get_file raises a bare Exception on fetch failure
+        return WeightsChoice(AUTO, "none", f"{IMAGENET_UNAVAILABLE}: {error}")
+    return WeightsChoice(AUTO, "imagenet")
 
 
 def caffe_preprocess_layer(name: str) -> layers.Conv2D:
@@ -119,9 +192,10 @@ def caffe_preprocess_layer(name: str) -> layers.Conv2D:
 def _imagenet_unavailable(backbone: str, error: Exception) -> WeightsUnavailableError:
     return WeightsUnavailableError(
         f"the ImageNet weights of {backbone} cannot be downloaded here ({error}). "
-        "Pass a local file with --weights PATH (e.g. --weights "
-        "../shared/weights/vgg16_hed_bsds500_notop.weights.h5, VGG16 conv weights that are NOT "
-        "ImageNet-trained), or train from random initialisation with --weights none"
+        "Put the Keras ImageNet file into ~/.keras/models/ (copied from a machine that has it), "
+        "pass a local file of the conv base with --weights PATH (.h5, .weights.h5 or .keras), "
+        "use --weights auto (ImageNet when available, otherwise random initialisation), or "
+        "train from random initialisation with --weights none"
     )
 
 
@@ -166,7 +240,8 @@ def build_conv_base(
     backbone : one of :data:`BACKBONES`
     stream : ``"visual"`` or ``"thermal"``
     image_size : side S of the (S, S, 3) input in pixels
-    weights : as returned by :func:`validate_weights`
+    weights : as returned by :func:`validate_weights`, ``auto`` excepted (resolve it first with
+        :func:`resolve_weights`)
 
     Returns
     -------
@@ -195,6 +270,8 @@ def build_conv_base(
             f"--image-size {image_size} is too small for {backbone}; use >= {spec.min_size}"
         )
     weights = validate_weights(weights)
+    if weights == AUTO:
+        raise ValueError("weights 'auto' must be resolved first (resolve_weights)")
     constructor = getattr(keras.applications, spec.constructor_name)
     name = conv_base_name(stream, backbone)
     shape = (int(image_size), int(image_size), 3)

@@ -5,6 +5,8 @@ to ``CHECKPOINTS/<name>-epoch<k>.keras`` and then, as the commit point, writes
 ``CHECKPOINTS/<name>.json`` = {"epochs_done": k, "model_file": ..., "history": {...}} atomically;
 the previous epoch's file is removed afterwards. A run killed mid-epoch therefore resumes from
 the last *finished* epoch: no finished epoch is lost or repeated, the unfinished one is redone.
+A record whose model file is gone is an error (:class:`CheckpointMissingError`), never a silent
+restart that would drop the recorded epochs.
 """
 
 from __future__ import annotations
@@ -16,6 +18,10 @@ import keras
 
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.training.run_folder import read_json, write_json
+
+
+class CheckpointMissingError(ValueError):
+    """A checkpoint record names a model file that does not exist (the message names both)."""
 
 
 class EpochCheckpoint(keras.callbacks.Callback):
@@ -74,10 +80,22 @@ def fit_resumable(
     -------
     model : the trained model
     history : {"loss": [...], "val_loss": [...], ...} over all epochs, resumed ones included
+
+    Raises
+    ------
+    CheckpointMissingError
+        ``resume`` and the record ``<name>.json`` exists but its model file does not (restarting
+        would silently lose the recorded epochs; delete the record to restart deliberately).
     """
     state = checkpoint_state(folder, name) if resume else None
-    if state is not None and (Path(folder) / state["model_file"]).is_file():
-        model = load_model(Path(folder) / state["model_file"])
+    if state is not None:
+        model_path = Path(folder) / str(state.get("model_file"))
+        if not model_path.is_file():
+            raise CheckpointMissingError(
+                f"{Path(folder) / f'{name}.json'} records {state.get('epochs_done')} finished "
+                f"epochs of {name}, but its model file {model_path} is missing"
+            )
+        model = load_model(model_path)
         initial_epoch = int(state["epochs_done"])
         history = state["history"]
         log(f"  {name}: resuming after epoch {initial_epoch}/{epochs}")

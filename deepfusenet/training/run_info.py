@@ -33,6 +33,7 @@ _REQUIRED = ("classes", "vegetation_classes", "image_size")
 _OPTIONAL_TEXT = (
     "backbone",
     "weights",
+    "weights_requested",
     "thermal_normalisation",
     "data",
     "data_fingerprint",
@@ -69,6 +70,9 @@ class RunInfo:
     image_size : side ``S`` of the square model inputs, pixels
     backbone : conv base of each stream (``vgg16``, ``resnet50``, ...)
     weights : what the conv bases were initialised from (``imagenet``, ``none`` or a file path)
+    weights_requested : what ``--weights`` asked for (``auto``, ``imagenet``, ``none`` or a path);
+        ``auto`` resolves to ``imagenet`` or, when ImageNet is unavailable, ``none``. ``None`` in
+        files written before the field existed (then ``weights`` was also what was asked for).
     thermal_normalisation : ``preprocessing.image_io.THERMAL_NORMALISATION`` of the run
     data : the dataset root the run was trained on (absolute path as written by the trainer)
     data_fingerprint : :func:`deepfusenet.data.dataset.fingerprint` of that dataset
@@ -97,6 +101,7 @@ class RunInfo:
     image_size: int
     backbone: str | None = None
     weights: str | None = None
+    weights_requested: str | None = None
     thermal_normalisation: str | None = None
     data: str | None = None
     data_fingerprint: str | None = None
@@ -171,12 +176,15 @@ class RunInfo:
         """The JSON object written to ``run.json`` (``format_version`` first).
 
         Every field; the ``segment_*`` fields only when the run has a segmenter
-        (``segment_threshold`` set), so a run without one writes the keys it always wrote.
+        (``segment_threshold`` set) and ``weights_requested`` only when set, so a run without
+        them writes the keys it always wrote.
         """
         values = asdict(self)
         if self.segment_threshold is None:
             # a run without a segmenter writes the keys it always wrote
             values = {key: value for key, value in values.items() if key not in SEGMENT_FIELDS}
+        if self.weights_requested is None:
+            del values["weights_requested"]  # a run from before the field writes what it wrote
         ordered = {"format_version": values.pop("format_version"), **values}
         for key in ("classes", "vegetation_classes", "stages"):
             ordered[key] = list(ordered[key])

@@ -45,10 +45,13 @@ from deepfusenet.models.autoencoder import (
     reconstruction_target,
 )
 from deepfusenet.models.backbone import (
+    AUTO,
     STREAMS,
+    WeightsChoice,
     build_conv_base,
     caffe_preprocess_layer,
     freeze_lower_layers,
+    resolve_weights,
     split_at_freeze_boundary,
     validate_backbone_name,
     validate_weights,
@@ -74,7 +77,7 @@ from deepfusenet.models.fusion import (
     compile_fusion_head,
 )
 from deepfusenet.models.model_io import load_model, save_model
-from deepfusenet.training.checkpointing import fit_resumable
+from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
@@ -134,7 +137,7 @@ class TrainConfig:
     epochs: dict[str, int] = field(default_factory=lambda: dict(DEFAULT_EPOCHS))
     batch_size: int = 16
     image_size: int = 224
-    weights: str = "imagenet"
+    weights: str = AUTO
     backbone: str = "vgg16"
     precision: str = "fp32"
     seed: int = 0
@@ -158,6 +161,8 @@ class TrainConfig:
     freeze_blocks: int = 2
     modality_dropout: float = 0.0
     segment_precision: str = "bf16"
+    # stages whose checkpoints are dropped so that they start again from epoch 0 (--restart-stage)
+    restart_stages: list[str] = field(default_factory=list)
 
 
 class RunError(ValueError):
@@ -292,10 +297,14 @@ class Training:
         self.log = log
         self.run = RunFolder(config.out)
         self.backbone = validate_backbone_name(config.backbone)
-        self.weights = validate_weights(config.weights)
         unknown = sorted(set(config.stages) - set(STAGES))
         if unknown or not config.stages:
             raise RunError(f"--stages {config.stages}: expected a subset of {list(STAGES)}")
+        bad_restart = sorted(set(config.restart_stages) - set(STAGES))
+        if bad_restart:
+            raise RunError(f"--restart-stage {bad_restart}: expected stages of {list(STAGES)}")
+        self.weights_choice = self._resolve_weights(validate_weights(config.weights))
+        self.weights = self.weights_choice.resolved
         self.stages = [stage for stage in STAGES if stage in config.stages]
         self.dataset = discover(config.data)
         self.classes = list(self.dataset.classes)
@@ -311,6 +320,21 @@ class Training:
         self.segment_names = self._segment_split() if "segment" in self.stages else None
 
     # ----------------------------------------------------------------------------- set-up
+    def _resolve_weights(self, requested: str) -> WeightsChoice:
+        """``auto`` -> imagenet or none; a resumed run keeps what its run.json recorded."""
+        run_file = self.run.root / RUN_FILE
+        if self.config.resume and requested == AUTO and run_file.is_file():
+            recorded = RunInfo.read(run_file)
+            if recorded.weights_requested == AUTO and recorded.weights in ("imagenet", "none"):
+                # the same initialisation as the interrupted run, whatever the network says now
+                return WeightsChoice(AUTO, recorded.weights)
+        return resolve_weights(requested, self.backbone)
+
+    @property
+    def weights_label(self) -> str:
+        """``imagenet``, ``none``, ``none (ImageNet unavailable)`` or the weights file."""
+        return self.weights_choice.label
+
     def _segment_split(self) -> dict[str, list[str]]:
         """The segment stage's scenes per split, checked before any stage runs."""
         from deepfusenet.scenes.scene_patches import parse_split_spec
@@ -416,6 +440,7 @@ class Training:
             image_size=self.config.image_size,
             backbone=self.backbone,
             weights=self.weights,
+            weights_requested=self.weights_choice.requested,
             thermal_normalisation=image_io.THERMAL_NORMALISATION,
             data=str(Path(self.config.data).resolve()),
             data_fingerprint=self.data_fingerprint,
@@ -480,22 +505,29 @@ class Training:
         metrics = evaluate_probabilities(
             probabilities, labels, self.classes, self.vegetation_classes
         )
+        metrics["weights"] = self.weights_label
         self.metrics[name] = metrics
         self.history[name] = history
         write_json(self.run.root / "metrics.json", self.metrics)
         write_json(self.run.root / "history.json", self.history)
-        plot_training_curves(history, self.run.plots / f"{name}_training.png", name)
+        plot_training_curves(
+            history, self.run.plots / f"{name}_training.png", self.plot_title(name)
+        )
         plot_confusion(
             metrics["confusion_matrix"],
             self.classes,
             self.run.plots / f"{name}_confusion.png",
-            f"{name}: test accuracy {metrics['accuracy']:.3f}",
+            self.plot_title(f"{name}: test accuracy {metrics['accuracy']:.3f}"),
         )
         self.log(
             f"  {name}: test accuracy {metrics['accuracy']:.3f}, vegetation TPR "
             f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}"
         )
         return metrics
+
+    def plot_title(self, title: str) -> str:
+        """A plot's title with the run's weights (``... (weights: none (ImageNet unavailable))``)."""
+        return f"{title} (weights: {self.weights_label})"
 
     def fit(self, build, name: str, epochs: int, callbacks=None, **fit_kwargs):
         kwargs = {"verbose": self.config.verbose, **fit_kwargs}
@@ -614,9 +646,12 @@ class Training:
                 "mean_code_activation": float(np.mean(codes)),
                 "sparsity_target": config.sparsity_target,
                 "sparsity_weight": config.sparsity_weight,
+                "weights": self.weights_label,
             }
             self.history[name] = history
-            plot_training_curves(history, self.run.plots / f"{name}_training.png", name)
+            plot_training_curves(
+                history, self.run.plots / f"{name}_training.png", self.plot_title(name)
+            )
             self.log(
                 f"  {name}: test reconstruction MSE {self.metrics[name]['reconstruction_mse']:.4f}"
                 f", mean code activation {self.metrics[name]['mean_code_activation']:.3f}"
@@ -846,6 +881,7 @@ class Training:
             "test_frames": len(result["test_per_image"]),
             "per_image": result["test_per_image"],
             "seconds": result["timings"],
+            "weights": self.weights_label,
         }
         self.history["segmenter"] = result["history"]
         write_json(self.run.root / "metrics.json", self.metrics)
@@ -875,10 +911,19 @@ class Training:
             if self.config.resume and self.run.stage_done(stage):
                 self.log(f"stage {stage}: already finished in {self.run.root}, skipped")
                 continue
+            if stage in self.config.restart_stages:
+                self.run.remove_checkpoints(STAGE_MODELS[stage])
+                self.log(f"stage {stage}: checkpoints dropped, restarted from epoch 0")
             started = time.perf_counter()
             self.log(f"stage {stage}: started")
-            with strategy.scope():
-                methods[stage]()
+            try:
+                with strategy.scope():
+                    methods[stage]()
+            except CheckpointMissingError as error:
+                raise RunError(
+                    f"stage {stage}: {error}; restore the file, or restart the stage from epoch "
+                    f"0 deliberately with --restart-stage {stage} (its finished epochs are lost)"
+                ) from None
             self.run.mark_stage_done(stage)
             self.run.remove_checkpoints(STAGE_MODELS[stage])
             for name in STAGE_LEFTOVERS.get(stage, []):
@@ -915,11 +960,12 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
     training = Training(config, log=log)
     training.prepare_folder()
     started = time.perf_counter()
+    log(weights_banner(training.weights_choice))
     log(
         f"run {training.run.root}: {len(training.classes)} classes {training.classes}, "
         f"pairs per split {training.dataset.counts()}, "
-        f"backbone {training.backbone}, weights {config.weights}, {config.image_size} px, "
-        f"{config.precision}, pid {os.getpid()}, python {sys.version.split()[0]}"
+        f"backbone {training.backbone}, weights {training.weights_label}, {config.image_size} "
+        f"px, {config.precision}, pid {os.getpid()}, python {sys.version.split()[0]}"
     )
     metrics = training.run_all()
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
@@ -928,4 +974,17 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
         {"total_seconds": time.perf_counter() - started, "peak_rss_mb": peak_rss_mb},
     )
     log(f"peak resident memory {peak_rss_mb:.0f} MB")
+    log(weights_banner(training.weights_choice))
     return metrics
+
+
+def weights_banner(choice: WeightsChoice) -> str:
+    """The one prominent console line naming the run's weights (printed at start and at end)."""
+    text = f"===== weights: {choice.label} ====="
+    if choice.requested == AUTO and choice.resolved == "none":
+        text += (
+            " the conv bases start from random initialisation, so accuracy is far below an "
+            "ImageNet run; put the Keras ImageNet file into ~/.keras/models/ or pass "
+            "--weights PATH"
+        )
+    return text

@@ -86,8 +86,9 @@ def test_imagenet_unavailable_names_the_alternatives(monkeypatch):
         raise Exception("URL fetch failure on https://storage.googleapis.com/...: None -- offline")
 
     monkeypatch.setattr(file_utils, "get_file", offline)
-    with pytest.raises(WeightsUnavailableError, match=r"--weights PATH.*--weights none"):
+    with pytest.raises(WeightsUnavailableError, match=r"--weights PATH.*--weights none") as error:
         build_conv_base("vgg16", "visual", SIZE, weights="imagenet")
+    assert "shared" not in str(error.value)  # users have no ../shared beside the kit
 
 
 @pytest.mark.parametrize(
@@ -117,3 +118,44 @@ def test_resnet50_splits_at_stage_4_and_composes():
     np.testing.assert_allclose(
         np.asarray(last_block(prefix(x))), np.asarray(base(x)), rtol=1e-4, atol=1e-4
     )
+
+
+def _offline(*args, **kwargs):
+    raise Exception("URL fetch failure: offline")
+
+
+def test_auto_weights_fall_back_to_none_when_imagenet_cannot_be_fetched(monkeypatch):
+    from keras.src.utils import file_utils
+
+    monkeypatch.setattr(file_utils, "get_file", _offline)
+    choice = backbone.resolve_weights("auto", "vgg16")
+    assert (choice.requested, choice.resolved) == ("auto", "none")
+    assert choice.label == "none (ImageNet unavailable)" and "offline" in choice.reason
+    # asked for explicitly, ImageNet still fails loudly
+    with pytest.raises(WeightsUnavailableError, match="cannot be downloaded"):
+        build_conv_base("vgg16", "visual", SIZE, weights="imagenet")
+    with pytest.raises(ValueError, match="resolved first"):
+        build_conv_base("vgg16", "visual", SIZE, weights="auto")
+
+
+def test_auto_weights_take_imagenet_when_keras_can_fetch_the_file(monkeypatch, tmp_path):
+    from keras.src.utils import file_utils
+
+    # a stand-in for the cached ImageNet file: a VGG16 conv base's weights
+    source = keras.applications.VGG16(include_top=False, weights=None, input_shape=(32, 32, 3))
+    cached = tmp_path / "vgg16_notop.weights.h5"
+    source.save_weights(cached)
+    fetched = []
+    monkeypatch.setattr(file_utils, "get_file", lambda *a, **k: fetched.append(a) or str(cached))
+    choice = backbone.resolve_weights("auto", "vgg16")
+    assert fetched and (choice.resolved, choice.label, choice.reason) == (
+        "imagenet",
+        "imagenet",
+        None,
+    )
+
+
+def test_resolve_weights_passes_other_values_through(tmp_path):
+    assert backbone.resolve_weights("NONE", "vgg16").label == "none"
+    with pytest.raises(ValueError, match="'imagenet', 'none', 'auto'"):
+        backbone.resolve_weights("imagenet21k", "vgg16")

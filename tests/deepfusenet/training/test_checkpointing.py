@@ -6,7 +6,11 @@ import keras
 import numpy as np
 import pytest
 
-from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
+from deepfusenet.training.checkpointing import (
+    CheckpointMissingError,
+    checkpoint_state,
+    fit_resumable,
+)
 
 
 class Interrupt(Exception):
@@ -66,3 +70,25 @@ def test_resume_continues_after_the_last_finished_epoch(tmp_path):
     third = RecordEpochs()
     run(True, third)
     assert third.begun == []
+
+
+def test_a_record_without_its_model_file_is_an_error_not_a_restart(tmp_path):
+    rng = np.random.default_rng(0)
+    fit = {"x": rng.normal(size=(8, 4)), "y": rng.integers(0, 2, 8), "batch_size": 4, "verbose": 0}
+
+    def run(resume, recorder):
+        return fit_resumable(
+            build, folder=tmp_path, name="m", epochs=4, resume=resume, fit_kwargs=fit,
+            callbacks=[recorder], log=lambda _: None,
+        )  # fmt: skip
+
+    with pytest.raises(Interrupt):
+        run(False, RecordEpochs(crash_after=2))
+    (tmp_path / "m-epoch2.keras").unlink()
+    recorder = RecordEpochs()
+    with pytest.raises(
+        CheckpointMissingError, match=r"m\.json records 2 finished.*m-epoch2\.keras"
+    ):
+        run(True, recorder)
+    assert recorder.begun == []  # nothing was trained from scratch
+    assert checkpoint_state(tmp_path, "m")["epochs_done"] == 2  # the record is kept

@@ -220,3 +220,14 @@ def test_malformed_patches_json_names_the_file(tmp_path, text, message):
     (tmp_path / "patches.json").write_text(text)
     with pytest.raises(RunError, match=r"patches\.json.*" + message):
         dataset_label_region(tmp_path)
+
+
+def test_requested_weights_are_recorded_beside_the_resolved_ones(tmp_path):
+    old = RunInfo.from_dict(OLD_RUN)
+    assert old.weights_requested is None  # files from before the field still read
+    run = RunInfo.from_dict({**OLD_RUN, "weights": "none", "weights_requested": "auto"})
+    path = run.write(tmp_path / "run.json")
+    assert json.loads(path.read_text())["weights_requested"] == "auto"
+    assert RunInfo.read(path) == run
+    with pytest.raises(RunInfoError, match="weights_requested must be text"):
+        RunInfo.from_dict({**OLD_RUN, "weights_requested": 1})
