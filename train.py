@@ -410,13 +410,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("tensorflow").setLevel(logging.ERROR)
     from deepfusenet.data.dataset import DatasetError
     from deepfusenet.models.backbone import WeightsUnavailableError
+    from deepfusenet.training.tf_log_filter import dropping_known_tf_noise
     from deepfusenet.training.trainer import run_training
 
     try:
         config = config_from_args(args, explicit_options(argv))
         print(f"train.py: run folder {config.out}", flush=True)
         started = time.perf_counter()
-        metrics = run_training(config)
+        with dropping_known_tf_noise():  # one false TensorFlow error line (tf_log_filter)
+            metrics = run_training(config)
     except (WeightsUnavailableError, DatasetError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
