@@ -46,6 +46,37 @@ def test_autoencoder_learns_to_reconstruct_and_sparsify():
     assert code.mean() < 0.3  # pulled from ~0.5 towards rho
 
 
+def _train(beta: float, epochs: int = 40):
+    """A 32 px thermal autoencoder (rho 0.05) on 16 flat colours; scores before/after training."""
+    keras.utils.set_random_seed(0)
+    rng = np.random.default_rng(0)
+    x = np.repeat(rng.uniform(0, 255, (16, 1, 1, 3)), 32, axis=1).repeat(32, axis=2)
+    model = compile_autoencoder(
+        build_autoencoder(32, "thermal", rho=0.05, beta=beta, code_input_size=16),
+        learning_rate=3e-3,
+    )
+    target = reconstruction_target(model, x, 8)  # the input, as the model sees it
+    model.fit(x, target, batch_size=8, epochs=epochs, verbose=0)
+    reconstruction_mse = float(np.mean((model.predict(x, verbose=0) - target) ** 2))
+    # the best any output that ignores its input can do: the mean image of the set
+    mean_image_mse = float(np.mean((target - target.mean(axis=0)) ** 2))
+    code = np.asarray(encoder_from_autoencoder(model, "thermal")(x))
+    return reconstruction_mse, mean_image_mse, float(code.mean())
+
+
+def test_sparse_autoencoder_reconstructs_its_input_with_a_sparse_code():
+    """Reconstruction and sparsity checked apart; beta = 0 is the control for the sparsity."""
+    mse, mean_image_mse, mean_code = _train(beta=0.1)
+    # reconstruction: better than any input-ignoring output (measured 0.0696 vs 0.0815)
+    assert mse < 0.9 * mean_image_mse
+    # sparsity: the mean code activation reaches rho = 0.05 (measured 0.050; 0.50 untrained)
+    assert mean_code == pytest.approx(0.05, abs=0.02)
+
+    control_mse, _, control_code = _train(beta=0.0)
+    assert control_mse < 0.5 * mean_image_mse  # it reconstructs too (measured 0.017) ...
+    assert control_code > 0.3  # ... but without the penalty its code is not sparse (0.66)
+
+
 def test_safe_cnn_inputs_and_frozen_encoders():
     encoders = [
         encoder_from_autoencoder(build_autoencoder(32, s, code_input_size=16), s)
