@@ -343,22 +343,42 @@ def test_a_checkpoint_record_without_its_model_file_stops_the_run(tiny_sample, t
     assert len(history["bottleneck_visual"]["loss"]) == 2
 
 
+KILL_CASES = {
+    # stage: (options, the checkpoint record watched, the histories that must be complete)
+    "bottleneck": (
+        ["--stages", "bottleneck", "--image-size", "32", "--batch-size", "2", "--epochs", "12"],
+        "bottleneck_visual",
+        {"bottleneck_visual": "loss", "bottleneck_thermal": "loss"},
+    ),  # fmt: skip
+    "segment": (
+        [*SEGMENT_TINY[:4], "--segment-epochs", "6", *SEGMENT_TINY[6:]],
+        "segmenter",
+        {"segmenter": "val_iou"},
+    ),  # fmt: skip
+}
+
+
 @pytest.mark.slow
-def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(tiny_sample, tmp_path):
-    """A real SIGKILL after the first finished bottleneck epoch; ``--resume --out RUN`` alone."""
+@pytest.mark.parametrize("stage", sorted(KILL_CASES))
+def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, scene_sample,
+                                                           tmp_path):  # fmt: skip
+    """A real SIGKILL after the stage's first finished epoch; then ``--resume --out RUN`` alone."""
     import signal
     import subprocess
     import sys
     import time
     from pathlib import Path
 
+    options, watched, histories = KILL_CASES[stage]
+    data = scene_sample if stage == "segment" else tiny_sample
+    epochs = int(options[options.index("--segment-epochs" if stage == "segment" else "--epochs")
+                         + 1])  # fmt: skip
     out = tmp_path / "run"
-    epochs = 12
-    command = [sys.executable, str(Path(train.__file__)), "--data", str(tiny_sample), "--out",
-               str(out), "--weights", "none", "--stages", "bottleneck", "--image-size", "32",
-               "--batch-size", "2", "--quiet", "--epochs", str(epochs)]  # fmt: skip
+    script = str(Path(train.__file__))
+    command = [sys.executable, script, "--data", str(data), "--out", str(out), "--weights",
+               "none", "--quiet", *options]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(Path(train.__file__).parent)}
-    record = out / "checkpoints" / "bottleneck_visual.json"
+    record = out / "checkpoints" / f"{watched}.json"
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)  # fmt: skip
     deadline = time.monotonic() + 240
@@ -373,14 +393,14 @@ def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(tiny_sample, tmp_path
     assert process.returncode == -signal.SIGKILL
     done = json.loads(record.read_text())["epochs_done"]
     assert 1 <= done < epochs  # killed mid-stage
-    assert not (out / "bottleneck_visual.keras").exists()
+    assert not (out / f"{watched}.keras").exists()
 
-    resumed = subprocess.run([sys.executable, str(Path(train.__file__)), "--resume", "--out",
-                              str(out)], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    resumed = subprocess.run([sys.executable, script, "--resume", "--out", str(out)], env=env,
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "bottleneck_visual: resuming after epoch" in resumed.stdout
+    assert f"{watched}: resuming after epoch" in resumed.stdout
     history = json.loads((out / "history.json").read_text())
-    for name in ("bottleneck_visual", "bottleneck_thermal"):
-        assert len(history[name]["loss"]) == epochs  # every epoch, the killed run's included
+    for name, key in histories.items():
+        assert len(history[name][key]) == epochs  # every epoch, the killed run's included
     state = json.loads((out / "state.json").read_text())
-    assert state["completed_stages"] == ["bottleneck"]
+    assert state["completed_stages"] == [stage]
