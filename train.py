@@ -258,6 +258,8 @@ RESUMABLE_CHANGES = (
     "restart_stages",
 )
 PATH_FIELDS = ("data", "segment_scenes")
+# fields that belong to this command line only, never restored from args.json
+COMMAND_LINE_ONLY = ("out", "resume", "restart_stages")
 
 
 def explicit_options(argv: list[str]) -> dict[str, str]:
@@ -300,7 +302,12 @@ def resumed_config(config, recorded: dict, explicit: dict[str, str]):
     conflicts = []
     for item in fields(config):
         mine = getattr(config, item.name)
-        if item.name not in recorded or item.name in RESUMABLE_CHANGES and item.name in explicit:
+        if (
+            item.name not in recorded
+            or item.name in COMMAND_LINE_ONLY
+            or item.name in RESUMABLE_CHANGES
+            and item.name in explicit
+        ):
             values[item.name] = mine
         elif item.name in explicit and not same(item.name, recorded[item.name], mine):
             conflicts.append(f"{explicit[item.name]} {mine!r} (recorded: {recorded[item.name]!r})")

@@ -341,6 +341,11 @@ def test_a_checkpoint_record_without_its_model_file_stops_the_run(tiny_sample, t
     assert "checkpoints dropped, restarted from epoch 0" in capsys.readouterr().out
     history = json.loads((out / "history.json").read_text())
     assert len(history["bottleneck_visual"]["loss"]) == 2
+    assert json.loads((out / "args.json").read_text())["restart_stages"] == ["bottleneck"]
+    config = train.config_from_args(
+        train.build_parser().parse_args(["--resume", "--out", str(out)])
+    )
+    assert config.restart_stages == []  # a flag of that command line, not restored later
 
 
 KILL_CASES = {
