@@ -239,3 +239,14 @@ def test_registration_round_trips_and_older_files_read_none(tmp_path):
     assert "registration" not in json.loads(plain.write(tmp_path / "plain.json").read_text())
     with pytest.raises(RunInfoError, match="registration.*not a registration file"):
         RunInfo.from_dict({**OLD_RUN, **SEGMENT, "registration": {"matrix": []}})
+
+
+def test_requested_weights_are_recorded_beside_the_resolved_ones(tmp_path):
+    old = RunInfo.from_dict(OLD_RUN)
+    assert old.weights_requested is None  # files from before the field still read
+    run = RunInfo.from_dict({**OLD_RUN, "weights": "none", "weights_requested": "auto"})
+    path = run.write(tmp_path / "run.json")
+    assert json.loads(path.read_text())["weights_requested"] == "auto"
+    assert RunInfo.read(path) == run
+    with pytest.raises(RunInfoError, match="weights_requested must be text"):
+        RunInfo.from_dict({**OLD_RUN, "weights_requested": 1})
