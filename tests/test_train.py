@@ -409,3 +409,21 @@ def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, s
         assert len(history[name][key]) == epochs  # every epoch, the killed run's included
     state = json.loads((out / "state.json").read_text())
     assert state["completed_stages"] == [stage]
+
+
+def test_the_registration_a_datasets_windows_were_cut_with_reaches_run_json(tiny_sample, tmp_path):
+    # a scene-built dataset (scene_patches --registration) keeps the reg.json in patches.json;
+    # the window classifier's run.json must carry it, so its export and the runtime warp alike
+    import shutil
+
+    from tests.preprocessing.registration_cases import rig_document
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_sample, data)
+    document = rig_document([[1.0, 0.0, -3.0], [0.0, 1.0, 2.0], [0.0, 0.0, 1.0]], (24, 32))
+    manifest = {"window": 32, "label_region": 32, "registration": {"document": document}}
+    (data / "patches.json").write_text(json.dumps(manifest))
+    out = tmp_path / "run"
+    assert train.main(["--data", str(data), "--out", str(out), "--epochs", "1",
+                       "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
+    assert json.loads((out / "run.json").read_text())["registration"] == document

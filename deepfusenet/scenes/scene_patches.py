@@ -400,7 +400,8 @@ def build_patches(
             "counts": counts,
         }
         if registration is not None:
-            manifest["registration"] = registration.summary()
+            document = json.loads(Path(registration.path).read_text(encoding="utf-8"))
+            manifest["registration"] = {**registration.summary(), "document": document}
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 

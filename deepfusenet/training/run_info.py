@@ -194,7 +194,12 @@ class RunInfo:
         values = asdict(self)
         if self.segment_threshold is None:
             # a run without a segmenter writes the keys it always wrote
-            values = {key: value for key, value in values.items() if key not in SEGMENT_FIELDS}
+            # (a registration stays: a window classifier's windows may have been cut with one)
+            values = {
+                key: value
+                for key, value in values.items()
+                if key not in SEGMENT_FIELDS or key == "registration"
+            }
         if values.get("registration", 0) is None:
             del values["registration"]  # the keys a run without a warp always wrote
         if self.weights_requested is None:

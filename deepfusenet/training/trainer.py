@@ -184,6 +184,31 @@ def _source_digest(*modules: str) -> str:
     return digest.hexdigest()[:16]
 
 
+def _patches_manifest(path: Path) -> dict | None:
+    """A scene dataset's ``patches.json``, or None when the dataset has none (plants18 data)."""
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as error:
+        raise RunError(f"{path} is not readable JSON: {error}") from None
+    if not isinstance(manifest, dict):
+        raise RunError(f"{path} must hold a JSON object (the scene dataset's manifest)")
+    return manifest
+
+
+def dataset_registration(data: str | Path) -> dict | None:
+    """The reg.json document the windows of a scene-built dataset were cut with, or None.
+
+    ``scene_patches --registration`` keeps it in ``patches.json`` (``registration.document``), so
+    a window classifier trained on those windows records it in run.json, its export in the ONNX
+    metadata, and the runtime warps the thermal frames the same way by default.
+    """
+    manifest = _patches_manifest(Path(data) / PATCHES_MANIFEST)
+    recorded = (manifest or {}).get("registration")
+    return recorded.get("document") if isinstance(recorded, dict) else None
+
+
 def dataset_label_region(data: str | Path) -> int | None:
     """The label region of a scene-built dataset, from its ``patches.json``; ``None`` otherwise.
 
@@ -206,14 +231,9 @@ def dataset_label_region(data: str | Path) -> int | None:
         positive integers (the message names the file).
     """
     path = Path(data) / PATCHES_MANIFEST
-    if not path.is_file():
+    manifest = _patches_manifest(path)
+    if manifest is None:
         return None
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as error:
-        raise RunError(f"{path} is not readable JSON: {error}") from None
-    if not isinstance(manifest, dict):
-        raise RunError(f"{path} must hold a JSON object (the scene dataset's manifest)")
     window, region = manifest.get("window"), manifest.get("label_region")
     for name, value in (("window", window), ("label_region", region)):
         if value is not None and (
@@ -314,6 +334,7 @@ class Training:
         self.vegetation_classes = self._vegetation_classes(config.vegetation_classes)
         self.data_fingerprint = fingerprint(self.dataset)
         self.label_region = dataset_label_region(config.data)
+        self.data_registration = dataset_registration(config.data)
         self.cache_root = Path(config.cache_dir) if config.cache_dir else self.run.root / "cache"
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
@@ -387,6 +408,13 @@ class Training:
             from preprocessing.registration_file import read_registration
 
             read_registration(config.registration)
+            document = json.loads(Path(config.registration).read_text(encoding="utf-8"))
+            if self.data_registration not in (None, document):
+                raise RunError(
+                    f"--registration {config.registration} differs from the registration the "
+                    f"windows of {config.data} were cut with (its {PATCHES_MANIFEST}); run.json "
+                    "holds one warp: register both with the same reg.json"
+                )
         return {split: chosen[split] for split in ("train", "val", "test")}
 
     def _vegetation_classes(self, requested: list[str] | None) -> list[str]:
@@ -441,6 +469,9 @@ class Training:
 
     def run_info(self) -> RunInfo:
         """What ``run.json`` records of this run (:class:`~deepfusenet.training.run_info.RunInfo`)."""
+        facts = dict(self.segment_facts)
+        if facts.get("registration") is None:  # the warp the dataset's windows were cut with
+            facts["registration"] = self.data_registration
         return RunInfo(
             classes=tuple(self.classes),
             vegetation_classes=tuple(self.vegetation_classes),
@@ -456,7 +487,7 @@ class Training:
             stages=tuple(self.stages),
             keras_version=keras.__version__,
             label_region=self.label_region,
-            **self.segment_facts,
+            **facts,
         )
 
     def conv_base(self, stream: str) -> keras.Model:

@@ -250,3 +250,22 @@ def test_requested_weights_are_recorded_beside_the_resolved_ones(tmp_path):
     assert RunInfo.read(path) == run
     with pytest.raises(RunInfoError, match="weights_requested must be text"):
         RunInfo.from_dict({**OLD_RUN, "weights_requested": 1})
+
+
+def test_a_scene_datasets_registration_reaches_run_json_and_the_onnx_metadata(tmp_path):
+    # scene_patches --registration keeps the reg.json document in patches.json; a window
+    # classifier trained on those windows records it, and its export carries it to the robot
+    from deepfusenet.export.run_metadata import info_from_run
+    from deepfusenet.training.trainer import dataset_registration
+
+    document = _registration_document()
+    (tmp_path / "patches.json").write_text(
+        json.dumps({"window": 32, "label_region": 32, "registration": {"document": document}})
+    )
+    assert dataset_registration(tmp_path) == document
+    assert dataset_registration(tmp_path / "elsewhere") is None  # plants18 data: no manifest
+    run = RunInfo.from_dict({**OLD_RUN, "registration": dataset_registration(tmp_path)})
+    info = info_from_run(
+        run, model_kind="deepfusenet", inputs=("visual", "thermal"), output="p", image_size=32
+    )
+    assert info.registration == document
