@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deepfusenet.runtime import dense_inference, windowed_inference
+from deepfusenet.runtime import dense_inference, engines, windowed_inference
 from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
@@ -270,22 +270,34 @@ def open_runtime(
     threads: int | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     scale: float = 1.0,
+    engine: str = "onnxruntime",
+    engine_precision: str | None = None,
+    cache_dir: str | Path | None = None,
 ):
     """The runtime an export's metadata asks for: :class:`~deepfusenet.runtime.dense_inference.
     DenseRuntime` for a segmenter, :class:`VegetationRuntime` (windows) for a classifier.
 
+    ``engine`` / ``engine_precision`` / ``cache_dir`` choose the inference engine
+    (:func:`deepfusenet.runtime.engines.open_engine`); the returned runtime's ``engine`` attribute
+    is its :class:`~deepfusenet.runtime.engines.EngineReport`.
+
     Raises
     ------
     ValueError
-        As either class; ``scale`` other than 1 for a window classifier.
+        As either class; ``scale`` other than 1 for a window classifier; as ``open_engine``.
     """
-    session = load_session(model_path, threads=threads)
+    session, report = engines.open_engine(
+        model_path, engine=engine, precision=engine_precision, threads=threads, cache_dir=cache_dir
+    )
     props = session.get_modelmeta().custom_metadata_map
     if ModelInfo.from_props(props, source=str(model_path)).is_dense:
-        return dense_inference.DenseRuntime(model_path, scale=scale, session=session)
-    if scale != 1.0:
+        runtime = dense_inference.DenseRuntime(model_path, scale=scale, session=session)
+    elif scale != 1.0:
         raise ValueError("--scale is for segmenter exports; a window classifier uses --window")
-    return VegetationRuntime(model_path, batch_size=batch_size, session=session)
+    else:
+        runtime = VegetationRuntime(model_path, batch_size=batch_size, session=session)
+    runtime.engine = report
+    return runtime
 
 
 def frame_pairs(visual: Path, thermal: Path | None) -> list[tuple[str, Path, Path | None]]:
@@ -462,11 +474,14 @@ def write_timings(
         "frames_per_s": len(timings) / total if total > 0 else None,
         "frames_missing_thermal": sum(t.missing_stream == "thermal" for t in timings),
         "scale": getattr(runtime, "scale", 1.0),
-        "note": "the first frame includes onnxruntime's warm-up",
+        "note": "the first frame includes the engine's warm-up (and any first-use parity check)",
         "registration": None
         if registration is None
         else {**registration.summary(), "source": registration_source},
     }
+    report = getattr(runtime, "engine", None)
+    if report is not None:
+        summary.update(report.summary())
     document = {"summary": summary, "frames": [asdict(t) for t in timings]}
     write_bytes_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
     buffer = io.StringIO()
@@ -546,7 +561,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--scale", type=float, default=1.0, help="segmenter: run at this fraction of the resolution"
     )
     window_group.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
-    window_group.add_argument("--threads", type=int, help="onnxruntime threads (default: all)")
+    window_group.add_argument("--threads", type=int, help="inference threads (default: all)")
+    engine_group = parser.add_argument_group("inference engine")
+    engine_group.add_argument(
+        "--engine",
+        choices=engines.ENGINES,
+        default="onnxruntime",
+        help="auto: openvino where installed and the CPU has bf16/int8 matrix units, else onnxruntime",
+    )
+    engine_group.add_argument(
+        "--engine-precision",
+        choices=engines.PRECISIONS,
+        help="openvino's inference precision (default: bf16 where the CPU has it); parity-checked",
+    )
+    engine_group.add_argument(
+        "--engine-cache",
+        type=Path,
+        help=f"openvino compiled-model cache (default {engines.DEFAULT_CACHE_DIR})",
+    )
     return parser
 
 
@@ -583,8 +615,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         runtime = open_runtime(
-            args.model, threads=args.threads, batch_size=args.batch_size, scale=args.scale
+            args.model,
+            threads=args.threads,
+            batch_size=args.batch_size,
+            scale=args.scale,
+            engine=args.engine,
+            engine_precision=args.engine_precision,
+            cache_dir=args.engine_cache,
         )
+        report = runtime.engine
+        if args.engine != "onnxruntime":
+            print(
+                f"engine: {report.engine} {report.engine_precision} ({report.reason}); "
+                f"start-up {report.startup_s:.2f} s"
+            )
         if args.thermal is None and not runtime.info.is_dense:
             raise ValueError("--thermal is required: only a segmenter runs with a camera down")
         threshold = args.threshold
@@ -610,7 +654,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     total = sum(t.total_s for t in timings)
     print(
         f"{len(timings)} frame pair(s) in {total:.2f} s: {len(timings) / total:.2f} frames/s "
-        f"({runtime.info.precision}); masks, overlays and timing.json/csv in {args.out}"
+        f"({runtime.info.precision}, {runtime.engine.engine} {runtime.engine.engine_precision}); masks, overlays and timing.json/csv in {args.out}"
     )
     return 0
 

@@ -1,0 +1,176 @@
+"""The runtime's engine choice (no OpenVINO needed) and, where OpenVINO is installed, its parity."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_dense_inference import expected_probability, write_segmenter
+from test_runtime import SIZE, write_colour_model
+
+from deepfusenet.runtime import engines, vegetation_runtime
+from deepfusenet.runtime.engines import EngineReport, ParityCheckedSession, resolve_engine
+
+AMX = {"fpu", "avx2", "avx512f", "amx_bf16", "amx_int8"}
+VNNI_ONLY = {"avx2", "avx512f", "avx512_vnni"}
+PLAIN = {"fpu", "avx2"}
+
+
+def test_auto_picks_openvino_bf16_on_a_matrix_unit_cpu():
+    engine, precision, reason = resolve_engine("auto", flags=AMX, have_openvino=True)
+    assert (engine, precision) == ("openvino", "bf16")
+    assert "amx_bf16" in reason
+
+
+def test_auto_on_int8_units_only_runs_openvino_fp32():
+    assert resolve_engine("auto", flags=VNNI_ONLY, have_openvino=True)[:2] == ("openvino", "fp32")
+
+
+def test_auto_without_matrix_units_or_openvino_runs_onnxruntime_and_says_why():
+    engine, precision, reason = resolve_engine("auto", flags=PLAIN, have_openvino=True)
+    assert (engine, precision) == ("onnxruntime", "fp32") and "matrix units" in reason
+    engine, precision, reason = resolve_engine("auto", "bf16", flags=AMX, have_openvino=False)
+    assert (engine, precision) == ("onnxruntime", "fp32")
+    assert "not installed" in reason and "running fp32" in reason
+
+
+def test_explicit_choices_and_their_errors():
+    assert resolve_engine("onnxruntime", flags=AMX, have_openvino=True)[:2] == (
+        "onnxruntime",
+        "fp32",
+    )
+    assert resolve_engine("openvino", "fp32", flags=AMX, have_openvino=True)[:2] == (
+        "openvino",
+        "fp32",
+    )
+    with pytest.raises(ValueError, match=r"openvino is not installed.*\[openvino\]"):
+        resolve_engine("openvino", flags=AMX, have_openvino=False)
+    with pytest.raises(ValueError, match="onnxruntime runs fp32 only"):
+        resolve_engine("onnxruntime", "bf16", flags=AMX, have_openvino=True)
+    with pytest.raises(ValueError, match="--engine 'tpu'"):
+        resolve_engine("tpu")
+    with pytest.raises(ValueError, match="--engine-precision 'int4'"):
+        resolve_engine("auto", "int4")
+
+
+def test_cpu_flags_read_the_flags_line(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nflags\t\t: fpu avx512_bf16 amx_int8\n")
+    assert engines.cpu_flags(cpuinfo) == {"fpu", "avx512_bf16", "amx_int8"}
+    assert engines.cpu_flags(tmp_path / "absent") == set()
+
+
+def test_agreement_kinds():
+    probabilities = np.array([[0.9, 0.1], [0.2, 0.8]])
+    assert engines.agreement(probabilities, probabilities[:, ::-1]) == (0.0, "top-1")
+    maps = np.zeros((1, 10, 10, 1))
+    flipped = maps.copy()
+    flipped[0, 0, 0, 0] = 1.0
+    assert engines.agreement(maps, flipped) == (pytest.approx(0.99), "pixel")
+    assert engines.min_agreement("pixel") == engines.MIN_PIXEL_AGREEMENT
+
+
+class _Wrong:
+    """A candidate session whose answers are the opposite of the model's."""
+
+    def __init__(self, path):
+        from deepfusenet.runtime.onnx_metadata import load_session
+
+        self.inner = load_session(path)
+
+    def get_modelmeta(self):
+        return self.inner.get_modelmeta()
+
+    def get_inputs(self):
+        return self.inner.get_inputs()
+
+    def run(self, names, feeds):
+        return [1.0 - output for output in self.inner.run(names, feeds)]
+
+
+def _feeds(rng, size=SIZE):
+    shape = (2, size, size, 3)
+    return {n: rng.uniform(0, 255, shape).astype(np.float32) for n in ("visual", "thermal")}
+
+
+def test_a_parity_miss_refuses_naming_engine_and_precision(tmp_path):
+    path = write_segmenter(tmp_path / "seg.onnx")
+    report = EngineReport("openvino", "bf16", 0.1, "requested", requested="openvino")
+    session = ParityCheckedSession(_Wrong(path), path, report, fall_back=False)
+    with pytest.raises(ValueError, match="--engine openvino --engine-precision bf16 misses"):
+        session.run(["vegetation"], _feeds(np.random.default_rng(0)))
+
+
+def test_auto_falls_back_loudly_to_onnxruntime_fp32(tmp_path, capsys):
+    path = write_segmenter(tmp_path / "seg.onnx")
+    report = EngineReport("openvino", "bf16", 0.1, "auto: test", requested="auto")
+    session = ParityCheckedSession(_Wrong(path), path, report, fall_back=True)
+    feeds = _feeds(np.random.default_rng(0))
+    (output,) = session.run(["vegetation"], feeds)
+    visual, thermal = feeds["visual"][0], feeds["thermal"][0].mean(axis=2)
+    np.testing.assert_allclose(output[0, ..., 0], expected_probability(visual, thermal), atol=1e-5)
+    assert (report.engine, report.engine_precision) == ("onnxruntime", "fp32")
+    assert "openvino bf16 refused" in report.fallback
+    assert "falling back to onnxruntime fp32" in capsys.readouterr().err
+    assert report.summary()["engine_fallback"] == report.fallback
+
+
+def test_default_engine_is_onnxruntime_and_timing_json_says_so(tmp_path, frames):
+    path = write_segmenter(tmp_path / "seg.onnx")
+    assert vegetation_runtime.main(
+        ["--model", str(path), "--visual", str(tmp_path / "f.png"), "--thermal", str(tmp_path / "ir" / "f.png"),
+         "--out", str(tmp_path / "out")]
+    ) == 0  # fmt: skip
+    summary = json.loads((tmp_path / "out" / "timing.json").read_text())["summary"]
+    assert (summary["engine"], summary["engine_precision"]) == ("onnxruntime", "fp32")
+    assert summary["engine_fallback"] is None and summary["startup_s"] >= 0
+
+
+@pytest.fixture
+def frames(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(0)
+    visual = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    thermal = rng.integers(0, 256, (37, 53), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "f.png"), visual[..., ::-1])
+    (tmp_path / "ir").mkdir()
+    cv2.imwrite(str(tmp_path / "ir" / "f.png"), thermal)
+    return visual, thermal
+
+
+def test_openvino_fp32_matches_onnxruntime_on_both_model_kinds(tmp_path):
+    pytest.importorskip("openvino")
+    rng = np.random.default_rng(1)
+    for path, size in [
+        (write_segmenter(tmp_path / "seg.onnx"), 41),
+        (write_colour_model(tmp_path / "cls.onnx"), SIZE),
+    ]:
+        feeds = _feeds(rng, size)
+        reference = engines.open_engine(path)[0]
+        openvino, report = engines.open_engine(
+            path, engine="openvino", precision="fp32", cache_dir=tmp_path / "cache"
+        )
+        assert [i.name for i in openvino.get_inputs()] == ["visual", "thermal"]
+        assert openvino.get_modelmeta().custom_metadata_map == (
+            reference.get_modelmeta().custom_metadata_map
+        )
+        expected = reference.run(None, feeds)[0]
+        np.testing.assert_allclose(openvino.run(None, feeds)[0], expected, atol=1e-5)
+        assert report.parity is not None and report.fallback is None
+        assert report.summary()["engine"] == "openvino" and report.startup_s > 0
+
+
+def test_runtime_on_openvino_records_engine_in_timing_json(tmp_path, frames):
+    pytest.importorskip("openvino")
+    path = write_segmenter(tmp_path / "seg.onnx")
+    assert vegetation_runtime.main(
+        ["--model", str(path), "--visual", str(tmp_path / "f.png"), "--thermal", str(tmp_path / "ir" / "f.png"),
+         "--out", str(tmp_path / "out"), "--engine", "openvino", "--engine-precision", "bf16",
+         "--engine-cache", str(tmp_path / "cache")]
+    ) == 0  # fmt: skip
+    summary = json.loads((tmp_path / "out" / "timing.json").read_text())["summary"]
+    assert (summary["engine"], summary["engine_precision"]) == ("openvino", "bf16")
+    assert "pixel agreement" in summary["engine_parity"]
+    assert any((tmp_path / "cache").iterdir())
