@@ -1,4 +1,4 @@
-"""The robot runtime: onnxruntime + NumPy + OpenCV, never TensorFlow. ``python -m deepfusenet.runtime``."""
+"""The robot runtime: onnxruntime (or OpenVINO) + NumPy + OpenCV, never TensorFlow. ``python -m deepfusenet.runtime``."""
 
 from preprocessing.lazy_exports import lazy_exports
 
@@ -15,6 +15,9 @@ __all__, __getattr__ = lazy_exports(
         "ModelInfo": "onnx_metadata",
         "read_metadata": "onnx_metadata",
         "load_session": "onnx_metadata",
+        "open_engine": "engines",
+        "resolve_engine": "engines",
+        "EngineReport": "engines",
         "probability_map": "windowed_inference",
         "window_origins": "windows",
         "extract_windows": "windows",
