@@ -1,11 +1,12 @@
 """Every runtime engine x precision on the same model and frames: frames/s and agreement with onnxruntime fp32.
 
-    python tests/bench/bench_engines.py [--model PATH.onnx] [--height 240 --width 320]
+    python tests/bench/bench_engines.py [--model PATH.onnx | --classifier-size 224] [--height 240 --width 320]
         [--rounds 3 --repeats 3 --batch 8 --work runs/bench_engines]
 
 Without ``--model`` a dense segmenter is built (random weights, VGG16 blocks 1-3:
 ``build_segmenter(weights="none", encoder_blocks=3)``) and exported with
-:func:`deepfusenet.export.segmenter_export.segmenter_to_onnx`. A model with static input sides (a
+:func:`deepfusenet.export.segmenter_export.segmenter_to_onnx`; with ``--classifier-size S`` a
+random-weight two-stream VGG16 window classifier at S (``bench_segmenter_runtime.window_classifier``). A model with static input sides (a
 window classifier) is fed ``--batch`` windows of its size; a dense one ``--batch`` 1 frame of
 ``--height`` x ``--width``. Frames are smooth random pixels from a fixed seed. Rounds alternate the
 engines (onnxruntime fp32, then OpenVINO fp32 and bf16 where installed); each round times
@@ -80,6 +81,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--model", type=Path, help=".onnx file (default: build a 3-block segmenter)"
     )
+    parser.add_argument("--classifier-size", type=int, help="build a window classifier at this S")
     parser.add_argument("--height", type=int, default=240)
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--batch", type=int, default=8, help="windows per call for a classifier")
@@ -87,6 +89,11 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--work", type=Path, default=Path("runs/bench_engines"))
     args = parser.parse_args(argv)
+    if args.model is None and args.classifier_size:
+        from bench_segmenter_runtime import window_classifier
+
+        args.work.mkdir(parents=True, exist_ok=True)
+        args.model = window_classifier(None, args.work, args.classifier_size)
     if args.model is None:
         started = time.perf_counter()
         args.model = build_dense_model(args.work / "segmenter_b3.onnx")
