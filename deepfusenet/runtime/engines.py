@@ -228,11 +228,13 @@ class OpenVinoSession:
         return [np.array(self._request.get_tensor(name).data, copy=True) for name in names]
 
 
-def agreement(reference: np.ndarray, candidate: np.ndarray) -> tuple[float, str]:
+def agreement(
+    reference: np.ndarray, candidate: np.ndarray, threshold: float = 0.5
+) -> tuple[float, str]:
     """Share of decisions in which ``candidate`` agrees with ``reference``, and what was compared.
 
     A (N, C) output is a classifier (top-1 per row); a (N, H, W, 1) output is a probability map
-    (> 0.5 per pixel); a (N, H, W, C) output is per-pixel argmax.
+    (> ``threshold`` per pixel); a (N, H, W, C) output is per-pixel argmax.
     """
     reference, candidate = np.asarray(reference), np.asarray(candidate)
     if reference.shape != candidate.shape:
@@ -241,7 +243,7 @@ def agreement(reference: np.ndarray, candidate: np.ndarray) -> tuple[float, str]
         same = reference.argmax(-1) == candidate.argmax(-1)
         return float(same.mean()), "top-1"
     if reference.shape[-1] == 1:
-        same = (reference > 0.5) == (candidate > 0.5)
+        same = (reference > threshold) == (candidate > threshold)
     else:
         same = reference.argmax(-1) == candidate.argmax(-1)
     return float(same.mean()), "pixel"
@@ -262,6 +264,11 @@ class ParityCheckedSession:
     report : the :class:`EngineReport`, updated with the parity line (and any fallback)
     fall_back : on a miss, run onnxruntime fp32 from then on (``auto``) instead of raising
     threads : onnxruntime threads of the reference
+
+    Attributes
+    ----------
+    threshold : the probability a dense map's pixels are compared at (``open_runtime`` sets the
+        segmenter's operating threshold; default 0.5)
     """
 
     def __init__(
@@ -279,6 +286,7 @@ class ParityCheckedSession:
         self.fall_back = fall_back
         self.threads = threads
         self.checked = False
+        self.threshold = 0.5
 
     def get_modelmeta(self) -> Any:
         return self.active.get_modelmeta()
@@ -295,7 +303,7 @@ class ParityCheckedSession:
 
         reference_session = load_session(self.path, threads=self.threads)
         reference = reference_session.run(output_names, feeds)
-        share, kind = agreement(reference[0], outputs[0])
+        share, kind = agreement(reference[0], outputs[0], self.threshold)
         bar = min_agreement(kind)
         name = f"{self.report.engine} {self.report.engine_precision}"
         line = (

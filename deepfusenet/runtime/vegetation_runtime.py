@@ -292,6 +292,8 @@ def open_runtime(
     props = session.get_modelmeta().custom_metadata_map
     if ModelInfo.from_props(props, source=str(model_path)).is_dense:
         runtime = dense_inference.DenseRuntime(model_path, scale=scale, session=session)
+        if isinstance(session, engines.ParityCheckedSession):
+            session.threshold = runtime.threshold  # parity at the operating point
     elif scale != 1.0:
         raise ValueError("--scale is for segmenter exports; a window classifier uses --window")
     else:

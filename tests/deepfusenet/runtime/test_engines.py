@@ -69,6 +69,7 @@ def test_agreement_kinds():
     flipped[0, 0, 0, 0] = 1.0
     assert engines.agreement(maps, flipped) == (pytest.approx(0.99), "pixel")
     assert engines.min_agreement("pixel") == engines.MIN_PIXEL_AGREEMENT
+    assert engines.agreement(maps + 0.6, maps + 0.65, threshold=0.62)[0] == 0.0
 
 
 class _Wrong:
@@ -173,4 +174,16 @@ def test_runtime_on_openvino_records_engine_in_timing_json(tmp_path, frames):
     summary = json.loads((tmp_path / "out" / "timing.json").read_text())["summary"]
     assert (summary["engine"], summary["engine_precision"]) == ("openvino", "bf16")
     assert "pixel agreement" in summary["engine_parity"]
+    assert "(bar 99.5%)" in summary["engine_parity"]
     assert any((tmp_path / "cache").iterdir())
+
+
+def test_open_runtime_checks_a_segmenter_at_its_operating_threshold(tmp_path):
+    pytest.importorskip("openvino")
+    path = write_segmenter(tmp_path / "seg.onnx")  # metadata threshold 0.7
+    runtime = vegetation_runtime.open_runtime(
+        path, engine="openvino", engine_precision="fp32", cache_dir=tmp_path / "cache"
+    )
+    assert isinstance(runtime.session, ParityCheckedSession)
+    assert runtime.session.threshold == pytest.approx(0.7) == runtime.threshold
+    assert (runtime.engine.engine, runtime.engine.requested) == ("openvino", "openvino")
