@@ -34,6 +34,7 @@ from keras import layers
 from deepfusenet.export import exporter, onnx_export, quantize
 from deepfusenet.export.run_metadata import segmenter_info_from_run
 from deepfusenet.runtime import onnx_metadata
+from deepfusenet.runtime.dense_inference import vegetation_of
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RunInfo
 from preprocessing import metrics
@@ -248,14 +249,6 @@ def segmenter_to_onnx(
 
 
 # ------------------------------------------------------------------------------- samples
-def vegetation_of(output: np.ndarray, info: ModelInfo) -> np.ndarray:
-    """(1, H, W, C) model output -> (H, W) vegetation probability (sum of vegetation classes)."""
-    output = np.asarray(output, np.float32)[0]
-    if info.dense_output == "vegetation_probability":
-        return output[..., 0]
-    return output[..., info.vegetation_indices].sum(axis=-1)
-
-
 def _scene_frames(root: Path | None, registration: Registration | None = None):
     from deepfusenet.data.scene_pipeline import load_scene_frames
 

@@ -72,6 +72,17 @@ def fill_frame(info: ModelInfo, shape: Sequence[int]) -> np.ndarray:
     return np.broadcast_to(pixel, (int(shape[0]), int(shape[1]), 3)).copy()
 
 
+def vegetation_of(output: np.ndarray, info: ModelInfo) -> np.ndarray:
+    """(1, H, W, C) segmenter output -> (H, W) float32 vegetation probability.
+
+    One sigmoid channel as it is; a softmax over classes summed over ``info.vegetation_classes``.
+    """
+    output = np.asarray(output, np.float32)[0]
+    if info.dense_output == "vegetation_probability":
+        return output[..., 0]
+    return output[..., info.vegetation_indices].sum(axis=-1)
+
+
 def _as_batch(image: np.ndarray, name: str) -> np.ndarray:
     array = np.asarray(image)
     if array.ndim == 2:
@@ -189,11 +200,7 @@ class DenseRuntime:
             frames = {name: _resize(np.asarray(f), shape, True) for name, f in frames.items()}
         feeds = {name: _as_batch(frames[name], name) for name in self.info.inputs}
         (output,) = self.session.run([self.info.output], feeds)
-        output = np.asarray(output, np.float32)[0]
-        if self.info.dense_output == "vegetation_probability":
-            probability = output[..., 0]
-        else:
-            probability = output[..., self.info.vegetation_indices].sum(axis=-1)
+        probability = vegetation_of(output, self.info)
         if probability.shape != (height, width):
             probability = _resize(probability, (height, width), False)
         return np.clip(probability, 0.0, 1.0).astype(np.float32, copy=False)

@@ -171,17 +171,15 @@ def load_segmenter(path: str | Path) -> Segmenter:
         threshold = _run_segment_threshold(path.parent / "run.json")
         return Segmenter(predict, threshold, str(path), f"{path.parent / 'run.json'}")
     if path.suffix == ".onnx":
-        from deepfusenet.runtime.onnx_metadata import load_session, read_metadata
+        from deepfusenet.runtime.dense_inference import DenseRuntime
 
-        session = load_session(path)
-        names = sorted(item.name for item in session.get_inputs())
-        if names != ["thermal", "visual"]:
-            raise ValueError(f"ONNX segmenter {path} has inputs {names}; expected visual, thermal")
+        # the robot's dense path, so compare scores the masks the robot would draw
+        runtime = DenseRuntime(path)
 
         def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
-            return np.asarray(session.run(None, inputs)[0], np.float32)[0, ..., 0]
+            return runtime.probability_map(inputs["visual"][0], inputs["thermal"][0])
 
-        threshold = read_metadata(session).threshold
+        threshold = runtime.info.threshold
         return Segmenter(predict, threshold, str(path), f"{path} metadata {ONNX_THRESHOLD_KEY}")
     raise ValueError(f"segmenter {path} is neither a run folder, a .keras file nor an .onnx file")
 
