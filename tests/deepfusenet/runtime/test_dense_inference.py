@@ -67,17 +67,6 @@ def expected_probability(visual, thermal):
     return 1.0 / (1.0 + np.exp(-difference / 10.0))
 
 
-@pytest.fixture
-def frames(tmp_path):
-    rng = np.random.default_rng(0)
-    visual = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
-    thermal = rng.integers(0, 256, (37, 53), dtype=np.uint8)
-    cv2.imwrite(str(tmp_path / "f.png"), visual[..., ::-1])
-    (tmp_path / "ir").mkdir()
-    cv2.imwrite(str(tmp_path / "ir" / "f.png"), thermal)
-    return visual, thermal
-
-
 def _read_mask(path):
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED) > 0
 

@@ -128,19 +128,6 @@ def test_default_engine_is_onnxruntime_and_timing_json_says_so(tmp_path, frames)
     assert summary["engine_fallback"] is None and summary["startup_s"] >= 0
 
 
-@pytest.fixture
-def frames(tmp_path):
-    import cv2
-
-    rng = np.random.default_rng(0)
-    visual = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
-    thermal = rng.integers(0, 256, (37, 53), dtype=np.uint8)
-    cv2.imwrite(str(tmp_path / "f.png"), visual[..., ::-1])
-    (tmp_path / "ir").mkdir()
-    cv2.imwrite(str(tmp_path / "ir" / "f.png"), thermal)
-    return visual, thermal
-
-
 def test_openvino_fp32_matches_onnxruntime_on_both_model_kinds(tmp_path):
     pytest.importorskip("openvino")
     rng = np.random.default_rng(1)
