@@ -1,9 +1,14 @@
 """Command line: run the index/region baselines on a scene folder and measure them.
 
     python -m preprocessing --visual DIR --ir DIR [--masks DIR] --out DIR
-        [--methods mndvi,thermal,trf,trf_union,trf_genetic] [--resize-ir]
+        [--methods mndvi,thermal,trf,trf_union,trf_genetic,colour_thesis,mndvi_thesis,trf_thesis]
+        [--resize-ir]
         [--time-of-day day|night|auto] [--thermal-classes 2|3] [--max-histograms N]
         [--registration reg.json] [--fit-thresholds-on TRAIN_SCENES]
+
+The ``*_thesis`` methods are vegdetect_IRR.m's composition (:mod:`preprocessing.trf_thesis`):
+``colour_thesis`` the colour selection the listing scores as "MNDVI", ``mndvi_thesis`` colour
+selection OR ``mndvi > 0.9``, ``trf_thesis`` that AND the gated genetic clustering's region.
 
 ``--registration`` (from ``python -m preprocessing.register``) warps every IR frame onto its
 visual frame before the methods run (O-D rigs: both frames and the mask unwrapped first); it is
@@ -20,7 +25,9 @@ Writes, under ``--out``:
   highest pooled IoU on the scenes of DIR, :mod:`preprocessing.threshold_fit`, and DIR itself),
   applied as the methods ``ndvi_fitted`` and ``dvi_fitted`` (recorded in ``metrics.json`` too);
 - with ``--masks``: ``metrics.json`` (per method: pooled ``tpr``, ``fpr``, ``precision``,
-  ``iou``, ``f1``, ``fp_tp`` and counts, and the same per image; undefined ratios are null) and
+  ``iou``, ``f1``, ``fp_tp`` and counts, and the same per image; undefined ratios are null; and
+  ``thesis``: the dissertation's Table 21 measures, :func:`preprocessing.metrics.thesis_measures`,
+  whose "False % Positive" is FP / (TP + FN), not the kit's FPR) and
   ``plots/roc.png`` (ROC over each method's threshold, pooled pixels);
 - ``plots/histograms/<name>.png`` for the first ``--max-histograms`` images: RGB, IR and MNDVI
   histograms with the thresholds drawn (dissertation Fig. 42-44).
@@ -41,13 +48,20 @@ from pathlib import Path
 import numpy as np
 
 from preprocessing.atomic_io import write_json_atomic
-from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts, roc_from_counts
+from preprocessing.metrics import (
+    per_image_metrics,
+    pooled_metrics,
+    roc_counts,
+    roc_from_counts,
+    thesis_measures,
+)
 from preprocessing.plots import plot_histograms, plot_roc
 from preprocessing.registration_file import load_registered_scene, read_registration
 from preprocessing.scene_io import LoadedScene, load_scene, overlay, pair_scene_folders, write_png
 from preprocessing.thermal import thermal_region
 from preprocessing.threshold_fit import DVI_GRID, NDVI_GRID, fit_index_thresholds, index_score
 from preprocessing.trf import TrfResult, fuse_masks, trf_details
+from preprocessing.trf_thesis import ThesisTrfResult, trf_thesis_details
 
 INDEX_THRESHOLDS = np.linspace(-1.0, 1.0, 201)
 THERMAL_THRESHOLDS = np.arange(257, dtype=np.float64) - 0.5
@@ -108,6 +122,48 @@ def _trf_genetic(details: TrfResult, scene: LoadedScene, options: dict) -> Metho
     return _trf_output(genetic)
 
 
+_THESIS_LAST: dict = {}
+
+
+def _thesis_details(details: TrfResult, scene: LoadedScene) -> ThesisTrfResult:
+    # The three *_thesis methods share one genetic clustering per frame, with the kit's polarity.
+    if _THESIS_LAST.get("scene") is not scene:
+        _THESIS_LAST.clear()
+        _THESIS_LAST["scene"] = scene
+        _THESIS_LAST["result"] = trf_thesis_details(
+            scene.visual, scene.ir, time_of_day=details.time_of_day
+        )
+    return _THESIS_LAST["result"]
+
+
+def _thesis_thresholds(thesis: ThesisTrfResult) -> dict[str, float]:
+    return {
+        "mndvi_fixed": thesis.index_threshold,
+        "T1": thesis.band[0],
+        "T2": thesis.band[1],
+        "ga_cost": thesis.clusters.cost,
+        "ga_vegetation_centre": float(thesis.clusters.centres[thesis.vegetation_cluster].mean()),
+    }
+
+
+def _colour_thesis(details: TrfResult, scene: LoadedScene, _: dict) -> MethodOutput:
+    thesis = _thesis_details(details, scene)
+    return MethodOutput(thesis.colour, thesis.colour.astype(np.float64), {})
+
+
+def _mndvi_thesis(details: TrfResult, scene: LoadedScene, _: dict) -> MethodOutput:
+    thesis = _thesis_details(details, scene)
+    # Sweeping irCompare's T; the colour selection is in at every threshold.
+    score = np.where(thesis.colour, np.inf, details.index)
+    return MethodOutput(thesis.mndvi_mask, score, {"mndvi_fixed": thesis.index_threshold})
+
+
+def _trf_thesis(details: TrfResult, scene: LoadedScene, _: dict) -> MethodOutput:
+    thesis = _thesis_details(details, scene)
+    score = np.where(thesis.thermal_region, np.where(thesis.colour, np.inf, details.index), -np.inf)
+    return MethodOutput(thesis.mask, score, _thesis_thresholds(thesis))
+
+
 def _fitted(index: str, threshold: float) -> Callable[[TrfResult, LoadedScene, dict], MethodOutput]:
     def method(_: TrfResult, scene: LoadedScene, __: dict) -> MethodOutput:
         score = index_score(index, scene.visual, scene.ir)
@@ -126,6 +182,9 @@ METHODS: dict[str, tuple[Callable[[TrfResult, LoadedScene, dict], MethodOutput],
     "trf": (_trf, INDEX_THRESHOLDS),
     "trf_union": (_trf_union, INDEX_THRESHOLDS),
     "trf_genetic": (_trf_genetic, INDEX_THRESHOLDS),
+    "colour_thesis": (_colour_thesis, INDEX_THRESHOLDS),
+    "mndvi_thesis": (_mndvi_thesis, INDEX_THRESHOLDS),
+    "trf_thesis": (_trf_thesis, INDEX_THRESHOLDS),
     "ndvi_fitted": (_needs_fit, NDVI_GRID),  # bound to the fitted threshold in run()
     "dvi_fitted": (_needs_fit, DVI_GRID),
 }
@@ -305,8 +364,13 @@ def run(args: argparse.Namespace) -> dict:
     curves, points = {}, {}
     for name in methods:
         pooled = pooled_metrics(masks[name], truths)
-        per_image = dict(zip(names, per_image_metrics(masks[name], truths), strict=True))
-        metrics["methods"][name] = {"pooled": pooled, "per_image": per_image}
+        images = per_image_metrics(masks[name], truths)
+        per_image = dict(zip(names, images, strict=True))
+        metrics["methods"][name] = {
+            "pooled": pooled,
+            "per_image": per_image,
+            "thesis": thesis_measures(images),
+        }
         totals = roc_totals[name]
         curves[name] = roc_from_counts(
             METHODS[name][1], totals["tp"], totals["fp"], totals["positives"], totals["negatives"]
@@ -316,6 +380,10 @@ def run(args: argparse.Namespace) -> dict:
     write_json(out / "metrics.json", metrics)
     plot_roc(curves, out / "plots" / "roc.png", operating_points=points)
     return metrics
+
+
+def _percent(value: float, digits: int = 2) -> str:
+    return f"{value:.{digits}f}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -336,6 +404,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{name:12s} TPR {pooled['tpr']:.4f}  FPR {pooled['fpr']:.4f}  "
                 f"precision {pooled['precision']:.4f}  IoU {pooled['iou']:.4f}  "
                 f"F1 {pooled['f1']:.4f}  FP/TP {pooled['fp_tp']:.4f}"
+            )
+        print("thesis Table 21 measures (per-image means; False % = FP / (TP + FN), not FPR):")
+        for name, result in metrics["methods"].items():
+            thesis = result["thesis"]
+            print(
+                f"{name:14s} True % {_percent(thesis['thesis_tp_percent'])}  "
+                f"False % {_percent(thesis['thesis_fp_percent'])}  "
+                f"FP/TP {_percent(thesis['thesis_fp_tp'], 4)}  "
+                f"peak FP/TP {_percent(thesis['thesis_peak_fp_tp'], 4)}"
             )
     print(f"wrote {args.out}", file=sys.stderr)
     return 0

@@ -9,6 +9,18 @@ Definitions (``../shared/GUIDE.md``), with TP, FP, TN, FN counted over the valid
 - ``f1`` (Dice) = 2 TP / (2 TP + FP + FN)
 - ``fp_tp`` = FP / TP, the dissertation's ratio of false to true detections
 
+Beside them, the dissertation's own measures of Table 21 (line ~5040-5060), which are *not* the
+kit's TPR/FPR (:func:`thesis_measures`; the kit's ``fpr`` has the true negatives in its
+denominator, which vegdetect_IRR.m never counts):
+
+- ``thesis_tp_percent``: mean over images of 100 TP / (TP + FN), the "True % Positive";
+- ``thesis_fp_percent``: mean over images of 100 FP / (TP + FN), the "False % Positive", false
+  detections as a share of the ground-truth vegetation area. The thesis does not state this
+  denominator; it is the one under which every row of Table 21 has "Ratio FP/TP" = False % /
+  True % (25.00 / 81.12 = 0.3082, 9.00 / 74.00 = 0.1216, ...), i.e. FP / TP;
+- ``thesis_fp_tp``: ``thesis_fp_percent / thesis_tp_percent``, Table 21's "Ratio FP/TP";
+- ``thesis_peak_fp_tp``: the largest per-image FP / TP, Table 21's "Peak FP/TP".
+
 A ratio whose numerator and denominator are both 0 is ``nan`` (undefined, e.g. the TPR of an image
 with no vegetation); ``fp_tp`` is ``inf`` when TP = 0 and FP > 0. "Pooled" metrics sum the counts
 over all images first and take the ratios once (every pixel weighs the same); they are not the
@@ -25,6 +37,12 @@ import numpy as np
 
 METRIC_NAMES = ("tpr", "fpr", "precision", "iou", "f1", "fp_tp")
 COUNT_NAMES = ("tp", "fp", "tn", "fn")
+THESIS_MEASURE_NAMES = (
+    "thesis_tp_percent",
+    "thesis_fp_percent",
+    "thesis_fp_tp",
+    "thesis_peak_fp_tp",
+)
 
 
 def _as_mask(mask: np.ndarray, what: str) -> np.ndarray:
@@ -190,6 +208,60 @@ def pooled_metrics(
     per_image = per_image_metrics(preds, truths, valids)
     total = {name: sum(image[name] for image in per_image) for name in COUNT_NAMES}
     return {**total, **metrics_from_counts(total)}
+
+
+def thesis_measures(per_image: Sequence[dict[str, float]]) -> dict[str, float]:
+    """The dissertation's Table 21 measures over a set of images (see the module docstring).
+
+    Parameters
+    ----------
+    per_image : sequence of dicts with the counts ``tp``, ``fp``, ``fn`` of each image (e.g.
+        :func:`per_image_metrics`). Images without ground-truth vegetation (TP + FN = 0) have no
+        percentages and are left out of the means (and of the peak when TP = 0).
+
+    Returns
+    -------
+    dict of float ``thesis_tp_percent``, ``thesis_fp_percent`` (percent), ``thesis_fp_tp``,
+    ``thesis_peak_fp_tp`` (ratios); ``nan`` when no image has ground-truth vegetation.
+
+    Raises
+    ------
+    ValueError
+        No images, or an image without the counts.
+
+    Examples
+    --------
+    Two images, 100 vegetation pixels each: TP 80 / FP 20 and TP 90 / FP 45.
+
+    >>> m = thesis_measures([{"tp": 80, "fp": 20, "fn": 20}, {"tp": 90, "fp": 45, "fn": 10}])
+    >>> m["thesis_tp_percent"], m["thesis_fp_percent"], m["thesis_peak_fp_tp"]
+    (85.0, 32.5, 0.5)
+    >>> round(m["thesis_fp_tp"], 4)
+    0.3824
+    """
+    if len(per_image) == 0:
+        raise ValueError("no images given; pass one dict of counts per image")
+    tp_percent, fp_percent, ratios = [], [], []
+    for number, image in enumerate(per_image):
+        missing = [name for name in ("tp", "fp", "fn") if name not in image]
+        if missing:
+            raise ValueError(f"image {number} lacks the counts {missing}")
+        vegetation = image["tp"] + image["fn"]
+        if vegetation > 0:
+            tp_percent.append(100.0 * image["tp"] / vegetation)
+            fp_percent.append(100.0 * image["fp"] / vegetation)
+        if image["tp"] > 0:
+            ratios.append(image["fp"] / image["tp"])
+    if not tp_percent:
+        nan = float("nan")
+        return dict.fromkeys(THESIS_MEASURE_NAMES, nan)
+    tp_mean, fp_mean = float(np.mean(tp_percent)), float(np.mean(fp_percent))
+    return {
+        "thesis_tp_percent": tp_mean,
+        "thesis_fp_percent": fp_mean,
+        "thesis_fp_tp": _ratio(fp_mean, tp_mean),
+        "thesis_peak_fp_tp": float(max(ratios)) if ratios else float("nan"),
+    }
 
 
 def roc_curve(

@@ -13,6 +13,7 @@ from preprocessing.metrics import (
     per_image_metrics,
     pooled_metrics,
     roc_curve,
+    thesis_measures,
 )
 
 
@@ -88,3 +89,52 @@ def test_roc_auc_of_perfect_and_random_scores():
     rng = np.random.default_rng(1)
     noise = roc_curve([rng.random((1, 1000))], [truth])
     assert noise["auc"] == pytest.approx(0.5, abs=0.06)
+
+
+def test_thesis_measures_hand_worked_and_not_the_kit_fpr():
+    # Image 1: 100 vegetation pixels, TP 80, FP 20, TN 900; image 2: TP 90, FN 10, FP 45, TN 855.
+    images = [
+        {"tp": 80, "fp": 20, "tn": 900, "fn": 20},
+        {"tp": 90, "fp": 45, "tn": 855, "fn": 10},
+    ]
+    thesis = thesis_measures(images)
+    assert thesis["thesis_tp_percent"] == pytest.approx(85.0)  # (80 + 90) / 2
+    assert thesis["thesis_fp_percent"] == pytest.approx(32.5)  # (20 + 45) / 2, % of vegetation
+    assert thesis["thesis_fp_tp"] == pytest.approx(32.5 / 85.0)
+    assert thesis["thesis_peak_fp_tp"] == pytest.approx(0.5)  # 45 / 90 > 20 / 80
+    # The kit's FPR counts the true negatives: the same images give 6.5 %, not 32.5 %.
+    fprs = [metrics_from_counts(image)["fpr"] for image in images]
+    assert np.mean(fprs) == pytest.approx((20 / 920 + 45 / 900) / 2)
+
+
+@pytest.mark.parametrize(
+    ("true_percent", "false_percent", "ratio"),
+    [(81.12, 25.00, 0.3082), (92.35, 39.72, 0.4301), (74.00, 9.00, 0.1216), (76.31, 14.49, 0.1899)],
+)
+def test_thesis_ratio_column_of_table_21_is_false_over_true_percent(
+    true_percent, false_percent, ratio
+):
+    """Table 21 (line ~5050): each row's "Ratio FP/TP" is its False % / True % to 4 digits, which
+    holds when both percentages share a denominator (FP / (TP + FN) and TP / (TP + FN))."""
+    vegetation = 10_000
+    image = {
+        "tp": round(true_percent * 100),
+        "fn": vegetation - round(true_percent * 100),
+        "fp": round(false_percent * 100),
+    }
+    thesis = thesis_measures([image])
+    assert thesis["thesis_tp_percent"] == pytest.approx(true_percent)
+    assert thesis["thesis_fp_percent"] == pytest.approx(false_percent)
+    assert round(thesis["thesis_fp_tp"], 4) == ratio
+
+
+def test_thesis_measures_leave_out_images_without_vegetation():
+    images = [{"tp": 0, "fp": 5, "fn": 0}, {"tp": 50, "fp": 10, "fn": 50}]
+    thesis = thesis_measures(images)
+    assert thesis["thesis_tp_percent"] == pytest.approx(50.0)
+    assert thesis["thesis_peak_fp_tp"] == pytest.approx(0.2)
+    assert math.isnan(thesis_measures([{"tp": 0, "fp": 3, "fn": 0}])["thesis_tp_percent"])
+    with pytest.raises(ValueError, match="no images"):
+        thesis_measures([])
+    with pytest.raises(ValueError, match="lacks the counts"):
+        thesis_measures([{"tp": 1}])

@@ -126,3 +126,31 @@ def test_cli_fit_thresholds_on_training_scenes_adds_and_records_the_fitted_rows(
     assert main(args[:-1] + [str(tmp_path / "o2"), "--methods", "dvi_fitted"]) == 2
     assert "--fit-thresholds-on" in capsys.readouterr().err
     assert not (tmp_path / "o2").exists()
+
+
+def test_cli_thesis_methods_and_table_21_measures(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in")
+    out = tmp_path / "out"
+    code = main(
+        [
+            "--visual", str(root / "visual"), "--ir", str(root / "ir"),
+            "--masks", str(root / "masks"), "--out", str(out), "--max-histograms", "0",
+            "--methods", "trf,colour_thesis,mndvi_thesis,trf_thesis", "--time-of-day", "day",
+        ]
+    )  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    for name in ("colour_thesis", "mndvi_thesis", "trf_thesis"):
+        mask = cv2.imread(str(out / "masks" / name / "s1.png"), cv2.IMREAD_UNCHANGED)
+        assert mask.ndim == 2 and set(np.unique(mask)) <= {0, 255}
+    metrics = json.loads((out / "metrics.json").read_text())
+    thesis = metrics["methods"]["trf_thesis"]["thesis"]
+    assert set(thesis) == {
+        "thesis_tp_percent", "thesis_fp_percent", "thesis_fp_tp", "thesis_peak_fp_tp"
+    }  # fmt: skip
+    # The leaves are green and in the cooler genetic cluster: the thesis's TRF finds them all.
+    assert metrics["methods"]["trf_thesis"]["pooled"]["tpr"] == pytest.approx(1.0)
+    assert metrics["methods"]["colour_thesis"]["pooled"]["iou"] == pytest.approx(1.0)
+    recorded = json.loads((out / "thresholds.json").read_text())["images"]["s0"]["trf_thesis"]
+    assert recorded["mndvi_fixed"] == 0.9 and recorded["T1"] <= recorded["T2"]
+    printed = capsys.readouterr().out
+    assert "thesis Table 21 measures" in printed and "False % = FP / (TP + FN)" in printed
