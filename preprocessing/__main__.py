@@ -1,14 +1,17 @@
 """Command line: run the index/region baselines on a scene folder and measure them.
 
     python -m preprocessing --visual DIR --ir DIR [--masks DIR] --out DIR
-        [--methods mndvi,thermal,trf,trf_union,trf_genetic,colour_thesis,mndvi_thesis,trf_thesis]
+        [--methods mndvi,thermal,trf,trf_union,trf_genetic,colour_thesis,mndvi_thesis,trf_thesis,
+                   thermal_thesis]
         [--resize-ir]
         [--time-of-day day|night|auto] [--thermal-classes 2|3] [--max-histograms N]
         [--registration reg.json] [--fit-thresholds-on TRAIN_SCENES]
 
 The ``*_thesis`` methods are vegdetect_IRR.m's composition (:mod:`preprocessing.trf_thesis`):
 ``colour_thesis`` the colour selection the listing scores as "MNDVI", ``mndvi_thesis`` colour
-selection OR ``mndvi > 0.9``, ``trf_thesis`` that AND the gated genetic clustering's region.
+selection OR ``mndvi > 0.9``, ``trf_thesis`` that AND the gated genetic clustering's region;
+``thermal_thesis`` is IR_Region.m's growth by intensity distance from a random seed in the band
+(:func:`preprocessing.intensity_region.ir_region_thesis`, seeded, so repeatable).
 
 ``--registration`` (from ``python -m preprocessing.register``) warps every IR frame onto its
 visual frame before the methods run (O-D rigs: both frames and the mask unwrapped first); it is
@@ -48,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from preprocessing.atomic_io import write_json_atomic
+from preprocessing.intensity_region import ir_region_thesis
 from preprocessing.metrics import (
     per_image_metrics,
     pooled_metrics,
@@ -164,6 +168,16 @@ def _trf_thesis(details: TrfResult, scene: LoadedScene, _: dict) -> MethodOutput
     return MethodOutput(thesis.mask, score, _thesis_thresholds(thesis))
 
 
+def _thermal_thesis(details: TrfResult, scene: LoadedScene, _: dict) -> MethodOutput:
+    thesis = _thesis_details(details, scene)
+    try:
+        region = ir_region_thesis(scene.ir, thesis.band)
+    except ValueError as error:  # the listing's seed loop would never end on such a frame
+        raise ValueError(f"thermal_thesis on scene {scene.name!r}: {error}") from error
+    thresholds = {"T1": thesis.band[0], "T2": thesis.band[1]}
+    return MethodOutput(region, region.astype(np.float64), thresholds)
+
+
 def _fitted(index: str, threshold: float) -> Callable[[TrfResult, LoadedScene, dict], MethodOutput]:
     def method(_: TrfResult, scene: LoadedScene, __: dict) -> MethodOutput:
         score = index_score(index, scene.visual, scene.ir)
@@ -185,6 +199,7 @@ METHODS: dict[str, tuple[Callable[[TrfResult, LoadedScene, dict], MethodOutput],
     "colour_thesis": (_colour_thesis, INDEX_THRESHOLDS),
     "mndvi_thesis": (_mndvi_thesis, INDEX_THRESHOLDS),
     "trf_thesis": (_trf_thesis, INDEX_THRESHOLDS),
+    "thermal_thesis": (_thermal_thesis, INDEX_THRESHOLDS),
     "ndvi_fitted": (_needs_fit, NDVI_GRID),  # bound to the fitted threshold in run()
     "dvi_fitted": (_needs_fit, DVI_GRID),
 }

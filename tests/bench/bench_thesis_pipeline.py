@@ -8,13 +8,15 @@ NIR composite, ``ir`` = its G channel, the NIR band; ``masks`` = 255 where CWFID
 prints one Markdown table: per scene set, the kit's ``mndvi`` (Otsu on the index) and ``trf``
 (``trf_details`` with the CLI's defaults: three thermal classes; day/night as generated,
 CWFID ``auto``) and the thesis's ``colour_thesis``, ``mndvi_thesis``, ``trf_thesis``
-(``preprocessing.trf_thesis``), each scored two ways: the kit's pooled IoU, TPR, FPR = FP / (FP +
+(``preprocessing.trf_thesis``) and ``thermal_thesis`` (IR_Region.m's growth from a random seed
+in the band, ``preprocessing.intensity_region``), each scored two ways: the kit's pooled IoU, TPR, FPR = FP / (FP +
 TN) and FP/TP, and the thesis's Table 21 measures (``preprocessing.metrics.thesis_measures``:
 per-image means of True % = TP / (TP + FN) and False % = FP / (TP + FN), their ratio, and the
 peak per-image FP/TP). Both pipelines see the same frames, masks and day/night polarity (the
 kit's, as ``python -m preprocessing`` passes it on).
 
-Opt-in (not part of the default test run); about a minute on one CPU core.
+Opt-in (not part of the default test run); about 3 minutes on one CPU core (IR_Region.m's
+pixel-by-pixel growth on CWFID's 1296 x 966 frames takes most of it).
 """
 
 from __future__ import annotations
@@ -31,12 +33,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from preprocessing.intensity_region import ir_region_thesis  # noqa: E402
 from preprocessing.metrics import per_image_metrics, pooled_metrics, thesis_measures  # noqa: E402
 from preprocessing.scene_io import discover_scenes, load_scene  # noqa: E402
 from preprocessing.trf import trf_details  # noqa: E402
 from preprocessing.trf_thesis import trf_thesis_details  # noqa: E402
 
-METHODS = ("kit mndvi", "kit trf", "colour_thesis", "mndvi_thesis", "trf_thesis")
+METHODS = ("kit mndvi", "kit trf", "colour_thesis", "mndvi_thesis", "trf_thesis", "thermal_thesis")
 
 
 def sample_scenes(work: Path, time_of_day: str) -> Path:
@@ -70,22 +73,30 @@ def cwfid_scenes(work: Path, cwfid: Path) -> Path:
     return out
 
 
-def evaluate(folder: Path, time_of_day: str, thermal_classes: int) -> tuple[dict[str, dict], int]:
+def evaluate(
+    folder: Path, time_of_day: str, thermal_classes: int
+) -> tuple[dict[str, dict], int, int]:
     """Both pipelines on every scene of ``folder``: per method the kit's and the thesis's scores,
-    and on how many frames the gated genetic search ended at cost 0 (every pixel out of the gate).
+    on how many frames the gated genetic search ended at cost 0 (every pixel out of the gate), and
+    on how many IR_Region.m found no seed in the band (``thermal_thesis`` empty there).
     """
     masks: dict[str, list[np.ndarray]] = {name: [] for name in METHODS}
     truths = []
-    zero_cost = 0
+    zero_cost = no_seed = 0
     for scene_files in discover_scenes(folder):
         scene = load_scene(scene_files)
         kit = trf_details(
             scene.visual, scene.ir, time_of_day=time_of_day, thermal_classes=thermal_classes
         )
         thesis = trf_thesis_details(scene.visual, scene.ir, time_of_day=kit.time_of_day)
+        try:
+            grown = ir_region_thesis(scene.ir, thesis.band)
+        except ValueError:  # no pixel inside the band: IR_Region.m's seed loop never ends
+            grown = np.zeros(scene.ir.shape, bool)
+            no_seed += 1
         for name, mask in zip(
             METHODS,
-            (kit.mndvi_mask, kit.mask, thesis.colour, thesis.mndvi_mask, thesis.mask),
+            (kit.mndvi_mask, kit.mask, thesis.colour, thesis.mndvi_mask, thesis.mask, grown),
             strict=True,
         ):
             masks[name].append(mask)
@@ -99,7 +110,7 @@ def evaluate(folder: Path, time_of_day: str, thermal_classes: int) -> tuple[dict
         }
         for name in METHODS
     }
-    return results, zero_cost
+    return results, zero_cost, no_seed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -121,10 +132,11 @@ def main(argv: list[str] | None = None) -> int:
             "False % (thesis, of vegetation) | FP/TP (thesis) | peak FP/TP |"
         )
         print("|---|---|---|---|---|---|---|---|---|---|")
-        zero_costs = []
+        zero_costs, no_seeds = [], []
         for label, folder, time_of_day, classes in sets:
-            results, zero_cost = evaluate(folder, time_of_day, classes)
+            results, zero_cost, no_seed = evaluate(folder, time_of_day, classes)
             zero_costs.append(f"{label}: {zero_cost} of {results['trf_thesis']['n']}")
+            no_seeds.append(f"{label}: {no_seed}")
             for name, result in results.items():
                 pooled, thesis = result["pooled"], result["thesis"]
                 print(
@@ -135,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
         print(f"\ngated genetic search ended at cost 0 (TO1/TO2 gate): {'; '.join(zero_costs)}")
+        print(f"thermal_thesis frames with no seed in the band (empty mask): {'; '.join(no_seeds)}")
     return 0
 
 

@@ -154,3 +154,25 @@ def test_cli_thesis_methods_and_table_21_measures(tmp_path, capsys):
     assert recorded["mndvi_fixed"] == 0.9 and recorded["T1"] <= recorded["T2"]
     printed = capsys.readouterr().out
     assert "thesis Table 21 measures" in printed and "False % = FP / (TP + FN)" in printed
+
+
+def test_cli_thermal_thesis_grows_from_a_seed_in_the_band_or_says_why_not(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=1)
+    arguments = [
+        "--visual", str(root / "visual"), "--ir", str(root / "ir"), "--masks", str(root / "masks"),
+        "--max-histograms", "0", "--methods", "thermal_thesis", "--time-of-day", "day",
+    ]  # fmt: skip
+    # Three grey levels only: the band (between the triangle and Otsu thresholds) holds no pixel.
+    assert main([*arguments, "--out", str(tmp_path / "flat")]) == 2
+    assert "thermal_thesis on scene 's0'" in capsys.readouterr().err
+    # Ground warming from 110 to 200 across the frame: the band now holds ground pixels.
+    thermal = np.tile(np.linspace(110, 200, 64), (48, 1)).astype(np.uint8)
+    thermal[:6] = 20
+    thermal[16:40, 8:30] = 90
+    cv2.imwrite(str(root / "ir" / "s0.png"), thermal)
+    out = tmp_path / "out"
+    assert main([*arguments, "--out", str(out)]) == 0, capsys.readouterr().err
+    mask = cv2.imread(str(out / "masks" / "thermal_thesis" / "s0.png"), cv2.IMREAD_UNCHANGED)
+    assert set(np.unique(mask)) == {0, 255}
+    recorded = json.loads((out / "thresholds.json").read_text())["images"]["s0"]["thermal_thesis"]
+    assert recorded["T1"] <= recorded["T2"]
