@@ -26,3 +26,23 @@ def shared() -> Path:
             "../shared (or $DEEPFUSENET_SHARED) is absent: real data and weights unavailable"
         )
     return path
+
+
+def pytest_collection_modifyitems(config, items):
+    """Refuse a test that uses the ``shared`` fixture without ``@pytest.mark.shared``.
+
+    ``-m "not shared"`` is how a machine without ../shared deselects them; an unmarked one would
+    be reported as a skip instead of being deselected, and its absence from the marker list hides
+    what a run without ../shared did not check.
+    """
+    unmarked = [
+        item.nodeid
+        for item in items
+        if "shared" in getattr(item, "fixturenames", ())
+        and item.get_closest_marker("shared") is None
+    ]
+    if unmarked:
+        raise pytest.UsageError(
+            "tests that use the 'shared' fixture must carry @pytest.mark.shared: "
+            + ", ".join(unmarked)
+        )

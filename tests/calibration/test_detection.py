@@ -246,6 +246,7 @@ def _xml_image_points(shared) -> list[np.ndarray]:
     return read_corners(shared / "data" / "omnicalib" / "omni_calib_data.xml").image_points
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 def test_real_catadioptric_images_are_detected(real_detection, shared):
     # Measured: all 18 images give a board (9.jpg only after the kit's grey conversion).
@@ -259,6 +260,7 @@ def test_real_catadioptric_images_are_detected(real_detection, shared):
         assert min(distances) < 1.2
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 def test_real_clicks_are_refined_onto_the_detected_corners(real_detection, shared, tmp_path):
     folder = shared / "data" / "omnicalib" / "catadioptric_images"

@@ -252,6 +252,7 @@ def test_bad_corner_sets_are_refused_with_the_view_named(exact_views):
 # ------------------------------------------------------------------------------ real data
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 def test_real_catadioptric_corners(shared):
     corners = read_corners(shared / "data" / "omnicalib" / "omni_calib_data.xml")

@@ -119,6 +119,7 @@ def test_bad_inputs_are_refused():
         mndvi_mask(visual.astype(np.float32), thermal)
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 def test_cwfid_automatic_mndvi_threshold_reaches_iou_080(shared):
     """CWFID: R == B == red, G == NIR; masks 0 = vegetation. MNDVI with IR = NIR is NDVI."""

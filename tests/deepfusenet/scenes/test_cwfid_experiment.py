@@ -11,6 +11,7 @@ from deepfusenet.scenes.cwfid_experiment import choose_threshold, convert_cwfid,
 from preprocessing.scene_io import discover_scenes, write_scene
 
 
+@pytest.mark.shared
 def test_conversion_follows_the_readme(shared, tmp_path):
     source = shared / "data" / "cwfid"
     names = convert_cwfid(source, tmp_path / "scenes", numbers=[18])
