@@ -20,6 +20,7 @@ import tensorflow as tf  # noqa: E402
 from keras import layers  # noqa: E402
 
 import export  # noqa: E402
+from deepfusenet.data.dataset import discover  # noqa: E402
 from deepfusenet.export import onnx_export, quantize  # noqa: E402
 from deepfusenet.models.model_io import save_model  # noqa: E402
 from deepfusenet.runtime.onnx_metadata import read_metadata  # noqa: E402
@@ -131,12 +132,29 @@ def test_without_a_dataset_generated_pairs_are_used(tmp_path, capsys):
 def test_int8_reports_agreement_and_accuracy(run_folder, tmp_path, capsys):
     out = tmp_path / "m.onnx"
     argv = export_args(run_folder / "deepfusenet.keras", out, "--quantize", "int8")
-    assert export.main([*argv, "--min-agreement", "0.5", "--calibration-pairs", "4"]) == 0
+    # the default --min-agreement (99 %): int8 must agree on every one of the 4 test pairs
+    assert export.main([*argv, "--calibration-pairs", "4"]) == 0
     printed = capsys.readouterr().out
     assert "int8: calibrating on 4 train pairs of" in printed
-    assert "int8 ONNX vs fp32 ONNX on 4 test pairs" in printed and "test accuracy int8" in printed
-    assert read_metadata(tmp_path / "m.int8.onnx").precision == "int8-qdq"
+    line = next(line for line in printed.splitlines() if "int8 ONNX vs fp32 ONNX" in line)
+    assert "on 4 test pairs" in line and "top-1 agreement 100.0% (4/4)" in line, line
+    numbers = re.search(r"max \|diff\| ([\d.e+-]+), mean \|diff\| ([\d.e+-]+)", line)
+    assert float(numbers[1]) < 0.01 and float(numbers[2]) < 0.005, line  # measured 0.0014, 0.0009
+    accuracies = re.search(r"test accuracy int8 ([\d.]+)%, fp32 ([\d.]+)%", line)
+    assert accuracies[1] == accuracies[2], line  # same answers, so the same accuracy
+    int8 = tmp_path / "m.int8.onnx"
+    assert read_metadata(int8).precision == "int8-qdq"
+    assert read_metadata(int8).extra["top1_agreement_with_fp32"].startswith("1.0000 on 4 test")
     assert read_metadata(out).precision == "fp32"
+    ops = {node.op_type for node in onnx.load(str(int8)).graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    # the files themselves, run here on the dataset's test pairs, agree as the export said
+    test_pairs = discover(run_folder.parent / "plants18").splits["test"]
+    feeds, _ = quantize.pair_feeds(test_pairs, SIZE, ("visual", "thermal"))
+    fp32_probs = quantize.run_session(quantize.load_session(out), feeds)
+    int8_probs = quantize.run_session(quantize.load_session(int8), feeds)
+    agreement = quantize.compare_probabilities(fp32_probs, int8_probs)
+    assert agreement.top1_agreement == 1.0 and agreement.max_abs_diff < 0.01, agreement.describe()
 
 
 def _negated_copy(source: Path, target: Path) -> None:

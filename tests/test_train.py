@@ -41,6 +41,26 @@ class Interrupted(Exception):
 
 
 @pytest.mark.slow
+def assert_metrics_follow_the_confusion(metrics: dict, vegetation_classes: list[str]) -> None:
+    """The reported figures are those of the reported confusion matrix (rows true, columns
+    predicted), recomputed here."""
+    confusion = np.asarray(metrics["confusion_matrix"])
+    order = metrics["confusion_matrix_order"]
+    assert metrics["accuracy"] == pytest.approx(np.trace(confusion) / confusion.sum())
+    for index, name in enumerate(order):
+        assert metrics["per_class"][name]["support"] == confusion[index].sum()
+        if confusion[index].sum():
+            recall = confusion[index, index] / confusion[index].sum()
+            assert metrics["per_class"][name]["recall"] == pytest.approx(recall), name
+    veg = np.array([name in vegetation_classes for name in order])
+    assert metrics["vegetation_tpr"] == pytest.approx(
+        confusion[np.ix_(veg, veg)].sum() / confusion[veg].sum()
+    )
+    assert metrics["vegetation_fpr"] == pytest.approx(
+        confusion[np.ix_(~veg, veg)].sum() / confusion[~veg].sum()
+    )
+
+
 def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch, capsys):
     out, cache = tmp_path / "run", tmp_path / "cache"
     args = ["--data", str(tiny_sample), "--out", str(out), "--cache-dir", str(cache), "--epochs",
@@ -84,6 +104,7 @@ def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch,
         assert {"accuracy", "per_class", "confusion_matrix", "vegetation_tpr",
                 "vegetation_fpr"} <= set(metrics[name])  # fmt: skip
         assert np.sum(metrics[name]["confusion_matrix"]) == 4  # 1 test pair per class
+        assert_metrics_follow_the_confusion(metrics[name], run["vegetation_classes"])
         assert (out / "plots" / f"{name}_confusion.png").is_file()
     for name in ("deepfusenet", "finetune_visual", "finetune_thermal", "safe_cnn",
                  "bottleneck_visual", "bottleneck_thermal"):  # fmt: skip
@@ -164,6 +185,9 @@ def test_same_seed_repeats_the_run(tiny_sample, tmp_path):
         histories.append(json.loads((out / "history.json").read_text()))
     assert histories[0] == histories[1]
     assert histories[0]["safe_cnn"]["loss"][0] > 0
+    # a real cross-entropy over the 4 classes: near ln 4 in its first epoch (measured 1.51)
+    assert len(histories[0]["safe_cnn"]["loss"]) == 2
+    assert histories[0]["safe_cnn"]["loss"][0] == pytest.approx(np.log(4), abs=0.5)
 
 
 @pytest.mark.parametrize("flag", [["--compare", "RUN"], ["--compare=RUN"]])
@@ -230,6 +254,15 @@ def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, mo
     metrics = json.loads((out / "metrics.json").read_text())["segmenter"]
     for key in ("tpr", "fpr", "precision", "iou", "f1"):
         assert 0.0 <= metrics[key] <= 1.0, key
+    tp, fp, fn, tn = (metrics[key] for key in ("tp", "fp", "fn", "tn"))
+    assert metrics["tpr"] == pytest.approx(tp / (tp + fn))
+    assert metrics["fpr"] == pytest.approx(fp / (fp + tn))
+    assert metrics["iou"] == pytest.approx(tp / (tp + fp + fn))
+    if tp + fp:
+        precision = tp / (tp + fp)
+        assert metrics["precision"] == pytest.approx(precision)
+        recall = metrics["tpr"]
+        assert metrics["f1"] == pytest.approx(2 * precision * recall / (precision + recall))
     assert metrics["test_frames"] == 2 and metrics["threshold"] == run["segment_threshold"]
     assert metrics["tp"] + metrics["fp"] + metrics["fn"] + metrics["tn"] == 2 * 32 * 64
 

@@ -45,6 +45,14 @@ def test_mei_on_real_corners_with_plots(shared, tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["rms"] == pytest.approx(0.8143, rel=0.02) and data["views_used"] == 15
     assert data["holdout_rms"] > data["rms"] * 0.9 and data["underdetermined"] is False
+    # 5 folds of 3 views left out: a little above the fit (measured 0.8342 px vs 0.8143 px), and
+    # the RMS over every view's held-out error (54 corners each), each view held out once
+    assert data["rms"] < data["holdout_rms"] < 1.1 * data["rms"]
+    assert data["holdout_rms"] == pytest.approx(0.8342, rel=0.02)
+    held_out = data["holdout_per_view_rms"]
+    assert len(held_out) == 15 and not data["holdout_failures"]
+    assert data["holdout_rms"] == pytest.approx(np.sqrt(np.mean(np.square(held_out))), rel=1e-9)
+    assert sorted(sum(data["holdout_folds"], [])) == sorted(data["view_names"])
     printed = capsys.readouterr().out
     assert "rms (fitted points)" in printed and "holdout_rms (all corners)" in printed
     assert "UNDERDETERMINED" not in printed

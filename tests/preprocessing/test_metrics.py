@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from sklearn.metrics import roc_auc_score
 
 from preprocessing.metrics import (
     confusion_counts,
@@ -78,6 +79,13 @@ def test_roc_curve_matches_direct_thresholding():
         assert roc["fpr"][j] == pytest.approx(direct["fpr"])
     assert roc["tpr"][0] == 1.0 and roc["fpr"][-1] == 0.0
     assert 0.5 < roc["auc"] <= 1.0
+    # The area on the default 256 thresholds against scikit-learn's exact (rank) AUC, and the
+    # analytic value: P(0.5 + U > U') = 1 - 0.5**2 / 2 = 0.875 for U, U' uniform on [0, 1).
+    fine = roc_curve(scores, truths)["auc"]
+    flat_truth = np.concatenate([t.ravel() for t in truths])
+    exact = roc_auc_score(flat_truth, np.concatenate([s.ravel() for s in scores]))
+    assert fine == pytest.approx(exact, abs=2e-3)
+    assert exact == pytest.approx(0.875, abs=0.02)
 
 
 def test_roc_auc_of_perfect_and_random_scores():

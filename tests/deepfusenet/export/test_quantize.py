@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import cv2
 import numpy as np
 import onnx
@@ -9,6 +11,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from deepfusenet.data.dataset import Pair
+from deepfusenet.export import quantize as quantize_module
 from deepfusenet.export.quantize import (
     PairCalibrationReader,
     accuracy,
@@ -186,6 +189,40 @@ def test_pairs_per_second_is_positive(fp32_path):
         min_seconds=0.05,
     )
     assert speed > 0
+
+
+class ClockedSession:
+    """Stands in for an onnxruntime session: call ``i`` takes ``durations[i]`` seconds on a fake
+    clock, and the batch shapes it was given are recorded."""
+
+    def __init__(self, durations):
+        self.durations = list(durations)
+        self.now = 0.0
+        self.shapes = []
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def get_outputs(self):
+        return [SimpleNamespace(name="probabilities")]
+
+    def run(self, names, feeds):
+        assert names == ["probabilities"]
+        self.shapes.append({name: array.shape for name, array in feeds.items()})
+        self.now += self.durations.pop(0)
+        return [np.zeros((len(feeds["visual"]), 4), np.float32)]
+
+
+def test_pairs_per_second_is_the_batch_over_the_median_timed_call(monkeypatch):
+    # warm-up 5 s (not timed), then 0.1, 0.6, 0.2, 0.2 s: 1.1 s >= min_seconds after 4 calls.
+    session = ClockedSession([5.0, 0.1, 0.6, 0.2, 0.2, 99.0])
+    monkeypatch.setattr(quantize_module, "time", session)
+    speed = pairs_per_second(
+        session, generated_feeds(3, SIZE, NAMES), batch_size=4, min_seconds=1.0, min_repeats=3
+    )
+    assert speed == pytest.approx(4 / 0.2)  # median 0.2 s; the mean (0.275 s) would give 14.5
+    assert len(session.shapes) == 5  # warm-up + 4 timed calls, then it stopped
+    assert all(shapes == {name: (4, SIZE, SIZE, 3) for name in NAMES} for shapes in session.shapes)
 
 
 def test_pair_feeds_read_frames_as_the_runtime_does(tmp_path):

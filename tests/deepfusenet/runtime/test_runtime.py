@@ -11,6 +11,7 @@ import csv
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -221,7 +222,9 @@ def test_cli_on_folders_writes_masks_overlays_and_timings(tmp_path, model_path, 
     out = tmp_path / "out"
     argv = ["--model", str(model_path), "--visual", str(tmp_path / "visual")]
     argv += ["--thermal", str(tmp_path / "ir"), "--out", str(out), "--stride", str(SIZE)]
+    started = time.perf_counter()
     assert main(argv) == 0
+    wall_s = time.perf_counter() - started
     mask = cv2.imread(str(out / "a_mask.png"), cv2.IMREAD_UNCHANGED)
     assert mask.dtype == np.uint8 and mask.shape == (SIZE, 2 * SIZE)
     assert (mask[:, :SIZE] == 255).all() and (mask[:, SIZE:] == 0).all()
@@ -233,6 +236,16 @@ def test_cli_on_folders_writes_masks_overlays_and_timings(tmp_path, model_path, 
     assert timing["frames"][0]["vegetation_fraction"] == pytest.approx(0.5)
     rows = list(csv.DictReader((out / "timing.csv").open()))
     assert len(rows) == 2 and float(rows[1]["total_s"]) > 0
+    # Seconds, measured: each frame's total is its parts' sum, the frames fit in the call's wall
+    # time, the rate is frames over their summed totals, and the CSV says what the JSON says.
+    totals = [frame["total_s"] for frame in timing["frames"]]
+    for frame in timing["frames"]:
+        parts = sum(frame[key] for key in ("read_s", "unwrap_s", "infer_s", "write_s"))
+        assert frame["total_s"] == pytest.approx(parts, rel=1e-6, abs=1e-9)
+        assert frame["infer_s"] > 0 and frame["write_s"] > 0
+    assert 0 < sum(totals) <= wall_s
+    assert timing["summary"]["frames_per_s"] == pytest.approx(2 / sum(totals), rel=1e-6)
+    assert [float(row["total_s"]) for row in rows] == pytest.approx(totals, rel=1e-4)
     printed = capsys.readouterr().out
     assert "a: 2 windows" in printed and "frames/s" in printed
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.metrics import roc_auc_score
 from test_scene_masks import save_tiny_run  # the tiny Keras run folder of the scene-mask tests
 
 from deepfusenet.scenes.compare import best_fpr_at_tpr, compare_scenes, main
@@ -59,9 +61,11 @@ def test_comparison_end_to_end_matches_independent_metrics(tmp_path):
     scenes, truths = make_scenes(tmp_path / "scenes")
     classifier = low_red_classifier()
     out = tmp_path / "out"
+    started = time.perf_counter()
     result = compare_scenes(
         classifier, scenes, out, window=8, stride=4, index_threshold=0.3, n_overlays=2
     )
+    wall_s = time.perf_counter() - started
     assert sorted(result["methods"]) == ["deepfusenet", "index_fixed", "mndvi", "trf"]
     for name in (
         "table.md",
@@ -78,13 +82,14 @@ def test_comparison_end_to_end_matches_independent_metrics(tmp_path):
     # DeepFuseNet row recomputed independently from the probability maps.
     from preprocessing.image_io import read_thermal, read_visual
 
-    preds, index_preds = [], []
+    preds, index_preds, probabilities = [], [], []
     for name in written["scene_names"]:
         visual = read_visual(scenes / "visual" / f"{name}.png")
         thermal = read_thermal(scenes / "ir" / f"{name}.png")
-        preds.append(
-            vegetation_probability_map(classifier, visual, thermal, window=8, stride=4) > 0.5
+        probabilities.append(
+            vegetation_probability_map(classifier, visual, thermal, window=8, stride=4)
         )
+        preds.append(probabilities[-1] > 0.5)
         index_preds.append(indices.mndvi(visual[:, :, 0], thermal) > 0.3)
     expected = metrics.pooled_metrics(preds, truths)
     for key in ("tp", "fp", "tn", "fn"):
@@ -104,9 +109,19 @@ def test_comparison_end_to_end_matches_independent_metrics(tmp_path):
     for method in ("mndvi", "index_fixed", "deepfusenet"):
         assert result["methods"][method]["pooled"]["tpr"] > 0.6
     assert all(row["seconds_per_frame"]["mean"] > 0 for row in result["methods"].values())
+    # seconds per frame, measured inside this call: the frames of all methods fit in its time
+    frames = len(written["scene_names"])
+    timed = sum(row["seconds_per_frame"]["mean"] for row in result["methods"].values())
+    assert timed * frames <= wall_s
     roc = written["roc"]["deepfusenet"]
     assert len(roc["tpr"]) == len(roc["thresholds"]) == 201
     assert 0.5 < roc["auc"] <= 1.0
+    # the area, on its 201 thresholds, against scikit-learn's exact AUC of the same maps
+    exact = roc_auc_score(
+        np.concatenate([t.ravel() for t in truths]),
+        np.concatenate([p.ravel() for p in probabilities]),
+    )
+    assert roc["auc"] == pytest.approx(exact, abs=1e-3), exact
     # The ordering flag says what the numbers say.
     deep, trf_row, mndvi_row = (
         written["methods"][m]["pooled"] for m in ("deepfusenet", "trf", "mndvi")
