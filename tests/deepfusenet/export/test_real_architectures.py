@@ -41,6 +41,10 @@ SIZE = 32
 SAFE_SIZE = 40  # resized to a 16 px code input: a non-integer ratio (2.5), as 224 -> 64 is
 CLASSES = ("soil", "weed", "crop")
 PARITY = 1e-4
+# int8 vs float32 on the 16 pairs: top-1 agreement measured 100 % (93.8 % for SAFE-CNN), mean
+# |diff| 0.010-0.022; every pair whose float32 winner leads by CONFIDENT must keep its winner.
+MIN_AGREEMENT = 0.85
+CONFIDENT = 0.25
 MATRIX_OPS = ("Conv", "MatMul", "Gemm")
 
 
@@ -186,7 +190,9 @@ def test_real_architecture_exports_with_parity_and_a_qdq_int8_copy(kind, vgg_str
         feeds, None, "16 tinted pairs", tinted_pairs(16, size, names, seed=4), "16 tinted pairs"
     )
     options = exporter.ExportOptions(
-        model=Path(f"{model_kind}.keras"), out=tmp_path / f"{model_kind}.onnx", min_agreement=0.9
+        model=Path(f"{model_kind}.keras"),
+        out=tmp_path / f"{model_kind}.onnx",
+        min_agreement=MIN_AGREEMENT,
     )
     info = model_info(model_kind, names, size)
 
@@ -212,6 +218,12 @@ def test_real_architecture_exports_with_parity_and_a_qdq_int8_copy(kind, vgg_str
         assert not any(quantised) if layer in kept else all(quantised), (layer, quantised)
     assert sum(map(len, by_layer.values())) - len(kept) >= 4  # the convolutions are int8
 
-    agreement = compare_probabilities(got, run_session(load_session(int8.temp), feeds))
-    assert agreement.top1_agreement >= 0.9, agreement.describe()
+    int8_probabilities = run_session(load_session(int8.temp), feeds)
+    agreement = compare_probabilities(got, int8_probabilities)
+    assert agreement.top1_agreement >= MIN_AGREEMENT, agreement.describe()
     assert agreement.mean_abs_diff < 0.05, agreement.describe()
+    ranked = np.sort(got, axis=1)
+    confident = ranked[:, -1] - ranked[:, -2] >= CONFIDENT
+    assert confident.sum() >= 4, ranked
+    winners = got.argmax(axis=1)[confident]
+    assert (int8_probabilities.argmax(axis=1)[confident] == winners).all(), agreement.describe()
