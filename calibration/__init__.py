@@ -1,6 +1,6 @@
 """Omnidirectional camera calibration: the Mei unified model, the thesis's Direct Spherical
-Calibration (DSC), the well-posed four-corner DSC (dsc4) and the Scaramuzza / Mei full-grid
-baselines, with held-out accuracy. NumPy/SciPy only (no TensorFlow)."""
+Calibration (DSC), the well-posed four-corner DSC (dsc4) and the Scaramuzza / Mei / generic
+(Kannala-Brandt) full-grid baselines, with held-out accuracy. NumPy/SciPy only (no TensorFlow)."""
 
 from preprocessing.lazy_exports import lazy_exports
 
@@ -29,8 +29,12 @@ __all__, __getattr__ = lazy_exports(
         "split_half_cross_check": "cross_check",
         "flag_outliers": "outliers",
         "reject_corner_outliers": "outliers",
-        "pareto_fitness": "fitness",
         "rca": "fitness",
+        "eps_d": "fitness",
+        "fitness_f": "fitness",
+        "weighted_fitness": "fitness",
+        "mean_relative_distance_error": "fitness",
+        "calibrate_generic": "generic",
         "rect2sphere": "spherical",
         "sphere2rect": "spherical",
         "write_calibration_json": "result",

@@ -19,7 +19,13 @@ from calibration.bundle_adjustment import SOLVERS
 from calibration.corners_io import read_corners, validate_corners
 from calibration.cross_check import DEFAULT_SPLITS, format_cross_check
 from calibration.dsc import CENTRE_RULES
-from calibration.methods import METHODS, add_fitness, calibrate, read_board_positions
+from calibration.methods import (
+    METHODS,
+    add_fitness,
+    add_thesis_scores,
+    calibrate,
+    read_board_positions,
+)
 from calibration.result import write_calibration_json
 
 
@@ -38,8 +44,8 @@ def _board_size(text: str) -> tuple[int, int]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m calibration",
-        description="Calibrate an omnidirectional camera (Mei model, DSC, dsc4, Scaramuzza) and "
-        "report its held-out accuracy.",
+        description="Calibrate an omnidirectional camera (Mei model, DSC, dsc4, Scaramuzza, the "
+        "generic model of the thesis's BL3) and report its held-out accuracy.",
     )
     source = parser.add_argument_group("input (one of --corners, --images, --clicks)")
     source.add_argument(
@@ -59,7 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="leave out views with NaN, duplicate or collinear corners instead of failing",
     )
     method = parser.add_argument_group("method")
-    method.add_argument("--method", required=True, choices=METHODS)
+    method.add_argument(
+        "--method",
+        required=True,
+        choices=METHODS,
+        help="mei (thesis BL2), dsc, dsc4, scaramuzza (BL1), generic (BL3: Kannala-Brandt with "
+        "Fourier-series distortion terms)",
+    )
     method.add_argument(
         "--distortion-terms",
         type=int,
@@ -106,7 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--board-positions",
         type=Path,
         help='JSON {"<view name>": [x, y, z]} of measured board centres (camera '
-        "frame, board units): adds RCA and the Pareto fitness",
+        "frame, board units): adds the kit's board distance error and weighted fitness",
+    )
+    output.add_argument(
+        "--thesis-scores",
+        action="store_true",
+        help="add the thesis's RCA (eq. 13), eps_d (eq. 14) and f (eq. 12) as thesis_scores",
     )
     return parser
 
@@ -171,8 +188,18 @@ def print_summary(result: dict, out: Path) -> None:
     for view in result.get("views_deactivated") or []:
         print(f"  deactivated {view['name']}: {view['reason']}")
     _print_uncertainty(result)
-    if result.get("rca") is not None:
-        print(f"  RCA {result['rca']:.4f}   Pareto fitness {result['pareto_fitness']:.4f}")
+    if result.get("board_distance_error") is not None:
+        print(
+            f"  board distance error {result['board_distance_error']:.4f}   weighted fitness "
+            f"{result['weighted_fitness']:.4f}"
+        )
+    scores = result.get("thesis_scores")
+    if scores is not None:
+        print(
+            f"  thesis: RCA {scores['rca']:.4f} (RR {scores['rr']:.4f}, RA {scores['ra']:.4f})  "
+            f"|RCA-1| {scores['rca_score']:.4f}  eps_d {scores['eps_d_px']:.4f} px  "
+            f"t {scores['t_s']:.3f} s  f {scores['f']:.4f}"
+        )
     print(f"wrote {out}")
 
 
@@ -234,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         if args.board_positions is not None:
             result = add_fitness(result, diagnostics, read_board_positions(args.board_positions))
+        if args.thesis_scores:
+            result = add_thesis_scores(result, diagnostics)
         write_calibration_json(result, args.out, corners)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

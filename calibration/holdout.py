@@ -63,6 +63,7 @@ def holdout_rms(
     *,
     folds: int = 5,
     seed: int = 0,
+    refit_poses: Callable | None = None,
 ) -> HoldoutResult:
     """k-fold held-out reprojection error of a calibration method.
 
@@ -72,6 +73,9 @@ def holdout_rms(
     fit_intrinsics : the method under test: takes the training views, returns their intrinsics
     folds : number of folds (at most one per view); each view is held out exactly once
     seed : shuffling of the views into folds
+    refit_poses : ``(object_points, image_points, camera) -> (rvecs, tvecs, residuals)`` for a
+        camera that is not a :class:`MeiCamera` (e.g.
+        :func:`calibration.generic.fit_generic_poses`); None: the Mei model's ``fit_poses``
 
     Returns
     -------
@@ -100,7 +104,7 @@ def holdout_rms(
             )
             continue
         test = subset(corners, held)
-        _, _, residuals = fit_poses(test.object_points, test.image_points, camera)
+        _, _, residuals = (refit_poses or fit_poses)(test.object_points, test.image_points, camera)
         for i, res in zip(held, residuals, strict=True):
             per_view[i] = rms_of([res])
             held_residuals.append(res)

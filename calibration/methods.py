@@ -1,8 +1,9 @@
 """One entry point per calibration method: fit, held-out error, calib.json dictionary.
 
-``calibrate(corners, method)`` runs ``mei``, ``dsc``, ``dsc4`` or ``scaramuzza`` and returns the
-calib.json dictionary (:mod:`calibration.result`) plus the per-corner data the plots need. For
-the Mei-model methods it adds ``refit_rms`` (intrinsics from all views, every pose refitted on
+``calibrate(corners, method)`` runs ``mei``, ``dsc``, ``dsc4``, ``scaramuzza`` or ``generic``
+(the thesis's BL3, :mod:`calibration.generic`) and returns the calib.json dictionary
+(:mod:`calibration.result`) plus the per-corner data the plots need. ``generic`` and
+``scaramuzza`` report a held-out error of their own model; for the Mei-model methods it adds ``refit_rms`` (intrinsics from all views, every pose refitted on
 all corners) and ``holdout_rms`` (k-fold over views, see :mod:`calibration.holdout`), so a method's
 own residual is never the only figure reported.
 """
@@ -24,10 +25,10 @@ from calibration.holdout import holdout_rms
 from calibration.mei import rodrigues
 from calibration.mei_calibration import MeiFit, calibrate_mei
 from calibration.outliers import OUTLIER_FACTOR, outlier_report, reject_corner_outliers
-from calibration.result import mei_result
+from calibration.result import UNDERDETERMINED_NOTE, mei_result, unwrap_block
 from calibration.uncertainty import ProjectionUncertainty, fit_uncertainty
 
-METHODS = ("mei", "dsc", "dsc4", "scaramuzza")
+METHODS = ("mei", "dsc", "dsc4", "scaramuzza", "generic")
 
 
 @dataclass
@@ -46,6 +47,9 @@ class Diagnostics:
     method_board_centres : (V, 3) the same from the method's own poses (dsc: from one point per
         board, so only loosely determined), or None
     projection_uncertainty : the 3-sigma projection-uncertainty map (``mei``), or None
+    corner_residuals, corner_points : per board (N_i, 2) residuals and observed pixels of all
+        corners under the method's own model, where ``residuals`` is None (``scaramuzza``: the
+        plots do not draw them); used by :func:`add_thesis_scores`
     """
 
     names: list[str]
@@ -57,6 +61,8 @@ class Diagnostics:
     board_centres: np.ndarray | None
     method_board_centres: np.ndarray | None = None
     projection_uncertainty: ProjectionUncertainty | None = None
+    corner_residuals: list[np.ndarray] | None = None
+    corner_points: list[np.ndarray] | None = None
 
 
 def fit_mei_method(
@@ -155,6 +161,8 @@ def calibrate(
         corners = rejection.corners
     if method == "scaramuzza":
         return _scaramuzza(corners, poly_degree=poly_degree, holdout_folds=holdout_folds)
+    if method == "generic":
+        return _generic(corners, holdout_folds=holdout_folds, seed=seed)
 
     started = time.perf_counter()
     fit = fit_this(corners)
@@ -287,6 +295,17 @@ def _scaramuzza(corners: CornerSet, *, poly_degree: int, holdout_folds: int):
         centres = board_centres_in_camera(obj, np.array(result["rvecs"]), np.array(result["tvecs"]))
     holdout = result.get("holdout_per_view_rms")
     center = tuple((result.get("scaramuzza") or {}).get("center") or result["unwrap"]["center"])
+    corner_residuals = None
+    if centres is not None and result.get("scaramuzza") is not None:
+        from calibration.scaramuzza import project
+
+        R = rodrigues(np.array(result["rvecs"]))
+        t = np.array(result["tvecs"])
+        corner_residuals = [
+            project(np.asarray(o) @ R[k].T + t[k], result["scaramuzza"])
+            - np.asarray(corners.image_points[by_name[n]])
+            for k, (o, n) in enumerate(zip(obj, names, strict=True))
+        ]
     diagnostics = Diagnostics(
         names=names,
         residuals=None,
@@ -297,6 +316,87 @@ def _scaramuzza(corners: CornerSet, *, poly_degree: int, holdout_folds: int):
         if holdout is None
         else np.array([np.nan if v is None else v for v in holdout], dtype=float),
         board_centres=centres,
+        corner_residuals=corner_residuals,
+        corner_points=None
+        if corner_residuals is None
+        else [np.asarray(corners.image_points[by_name[n]]) for n in names],
+    )
+    return result, diagnostics
+
+
+def _generic(corners: CornerSet, *, holdout_folds: int, seed: int):
+    """The thesis's BL3 (:mod:`calibration.generic`): fit, held-out error, calib.json."""
+    from calibration.generic import GenericCamera, calibrate_generic, fit_generic_poses
+
+    fit = calibrate_generic(corners)
+    used_corners = subset(corners, fit.views_used)
+    notes = [
+        "generic (BL3): Kannala-Brandt central model with Fourier-series distortion terms; "
+        "K, xi and D are null (not the Mei model), its intrinsics are in 'generic'"
+    ]
+    holdout = None
+    if holdout_folds and used_corners.n_views >= 4:
+
+        def fit_intrinsics(train: CornerSet) -> GenericCamera:
+            return calibrate_generic(train).camera
+
+        holdout = holdout_rms(
+            used_corners,
+            fit_intrinsics,
+            folds=holdout_folds,
+            seed=seed,
+            refit_poses=fit_generic_poses,
+        )
+        if holdout.failures:
+            notes.append(f"{len(holdout.failures)} hold-out fold(s) failed: {holdout.failures}")
+    elif holdout_folds:
+        notes.append(f"holdout skipped: {used_corners.n_views} views, at least 4 needed")
+    else:
+        notes.append("holdout skipped (holdout_folds=0)")
+    used = [corners.names[i] for i in fit.views_used]
+    underdetermined = fit.n_unknowns > fit.n_residuals
+    if underdetermined:
+        notes.insert(0, UNDERDETERMINED_NOTE)
+    result = {
+        "method": "generic",
+        "rms": fit.rms,
+        "holdout_rms": None if holdout is None else holdout.rms,
+        "K": None,
+        "xi": None,
+        "D": None,
+        "generic": fit.camera.to_dict(),
+        "image_size": [int(corners.image_size[0]), int(corners.image_size[1])],
+        "views_used": len(fit.views_used),
+        "view_names": used,
+        "views_deactivated": [
+            {"name": d["name"], "reason": d["reason"]}
+            for d in corners.dropped + fit.views_deactivated
+        ],
+        "seconds": fit.seconds,
+        "underdetermined": underdetermined,
+        "n_residuals": fit.n_residuals,
+        "n_unknowns": fit.n_unknowns,
+        "converged": fit.converged,
+        "message": fit.message,
+        "per_view_rms": fit.per_view_rms.tolist(),
+        "holdout_per_view_rms": None if holdout is None else holdout.per_view_rms.tolist(),
+        "holdout_folds": None
+        if holdout is None
+        else [[used[i] for i in fold] for fold in holdout.folds],
+        "holdout_failures": None if holdout is None else holdout.failures,
+        "rvecs": fit.rvecs.tolist(),
+        "tvecs": fit.tvecs.tolist(),
+        "unwrap": unwrap_block(fit.camera.center, corners),
+        "notes": notes,
+    }
+    diagnostics = Diagnostics(
+        names=used,
+        residuals=fit.residuals,
+        image_points=used_corners.image_points,
+        center=fit.camera.center,
+        per_board_rms=fit.per_view_rms,
+        holdout_per_board_rms=None if holdout is None else holdout.per_view_rms,
+        board_centres=board_centres_in_camera(used_corners.object_points, fit.rvecs, fit.tvecs),
     )
     return result, diagnostics
 
@@ -331,16 +431,21 @@ def read_board_positions(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def add_fitness(result: dict, diagnostics: Diagnostics, measured: dict[str, np.ndarray]) -> dict:
-    """Add the thesis's RCA (eq. 13) and Pareto fitness (eq. 12) for the boards with a measurement.
+    """Add the kit's board-position scores for the boards with a measured position.
 
-    ``rca`` uses the board poses refitted on all corners with the method's intrinsics;
-    ``rca_method_poses`` (Mei-model methods) the method's own poses. ``eps`` is the held-out RMS
-    (the fitted RMS when no hold-out was possible), ``t`` the fit time.
+    ``board_distance_error`` (:func:`calibration.fitness.mean_relative_distance_error`) uses the
+    board poses refitted on all corners with the method's intrinsics;
+    ``board_distance_error_method_poses`` (Mei-model methods) the method's own poses.
+    ``weighted_fitness`` (:func:`calibration.fitness.weighted_fitness`) combines it with the
+    held-out RMS (the fitted RMS when no hold-out was possible) and the fit time. These are not
+    the thesis's RCA and f (eq. 12-13): see :func:`add_thesis_scores`.
     """
-    from calibration.fitness import pareto_fitness, rca
+    from calibration.fitness import mean_relative_distance_error, weighted_fitness
 
     if diagnostics.board_centres is None:
-        raise ValueError("this method's result has no board poses: RCA cannot be computed")
+        raise ValueError(
+            "this method's result has no board poses: the board distance error cannot be computed"
+        )
     names = [n for n in diagnostics.names if n in measured]
     if not names:
         raise ValueError(
@@ -350,14 +455,63 @@ def add_fitness(result: dict, diagnostics: Diagnostics, measured: dict[str, np.n
     index = {n: i for i, n in enumerate(diagnostics.names)}
     estimated = np.stack([diagnostics.board_centres[index[n]] for n in names])
     truth = np.stack([measured[n] for n in names])
-    value = rca(estimated, truth)
+    value = mean_relative_distance_error(estimated, truth)
     eps = result["holdout_rms"] if result.get("holdout_rms") is not None else result["rms"]
     result = dict(result)
-    result["rca"] = value
-    result["rca_views"] = names
+    result["board_distance_error"] = value
+    result["board_distance_views"] = names
     if diagnostics.method_board_centres is not None:
         own = np.stack([diagnostics.method_board_centres[index[n]] for n in names])
-        result["rca_method_poses"] = rca(own, truth)
-    result["pareto_fitness"] = pareto_fitness(value, float(eps), float(result["seconds"]))
-    result["pareto_eps"] = "holdout_rms" if result.get("holdout_rms") is not None else "rms"
+        result["board_distance_error_method_poses"] = mean_relative_distance_error(own, truth)
+    result["weighted_fitness"] = weighted_fitness(value, float(eps), float(result["seconds"]))
+    result["weighted_fitness_eps"] = (
+        "holdout_rms" if result.get("holdout_rms") is not None else "rms"
+    )
+    return result
+
+
+def add_thesis_scores(result: dict, diagnostics: Diagnostics) -> dict:
+    """Add the thesis's RCA (eq. 13), eps_d (eq. 14) and f (eq. 12) as ``thesis_scores``.
+
+    Measured points are the observed corners, calibrated points the same corners reprojected
+    with the method's intrinsics and the poses refitted on all corners (the method's own
+    residuals for ``scaramuzza`` and ``generic``, which fit all corners); the centre is the
+    method's principal point; ``t`` is the fit time (``seconds``). The thesis computed eps_d on
+    each method's own fitted points (DSC: one per board, hence its ~1e-5 px): here every method
+    is scored on all corners, so the figures compare.
+
+    Raises
+    ------
+    ValueError
+        The result has no per-corner data (no residuals and no poses to reproject), or a board
+        lies where eq. 13 divides by zero (see :func:`calibration.fitness.rca_ratios`).
+    """
+    from calibration.fitness import board_mean_points, eps_d, fitness_f, rca_ratios, rca_score
+
+    residuals, observed = diagnostics.residuals, diagnostics.image_points
+    if residuals is None:
+        residuals, observed = diagnostics.corner_residuals, diagnostics.corner_points
+    if residuals is None or observed is None:
+        raise ValueError(
+            f"{result['method']}: no per-corner residuals to compute the thesis scores from"
+        )
+    measured = board_mean_points(observed)
+    calibrated = board_mean_points([o + r for o, r in zip(observed, residuals, strict=True)])
+    rr, ra = rca_ratios(calibrated, measured, diagnostics.center)
+    value = float((np.mean(rr) + np.mean(ra)) / 2.0)
+    score = rca_score(value)
+    error = eps_d(residuals)
+    seconds = float(result["seconds"])
+    result = dict(result)
+    result["thesis_scores"] = {
+        "rca": value,
+        "rr": float(np.mean(rr)),
+        "ra": float(np.mean(ra)),
+        "rca_score": score,
+        "rca_mean_abs_deviation": float(np.mean(np.abs((rr + ra) / 2.0 - 1.0))),
+        "eps_d_px": error,
+        "t_s": seconds,
+        "f": fitness_f(score, error, seconds),
+        "points": "all corners of the used views; poses refitted with the method's intrinsics",
+    }
     return result

@@ -78,7 +78,7 @@ def test_dsc_is_flagged_and_holdout_printed_beside_it(sim_file, tmp_path, capsys
     assert printed.index("rms (fitted points)") < printed.index("holdout_rms")
 
 
-def test_dsc4_with_board_positions_gives_rca(sim, sim_file, tmp_path):
+def test_dsc4_with_board_positions_gives_the_board_distance_error(sim, sim_file, tmp_path):
     truth = board_centres_in_camera(sim.corners.object_points, sim.rvecs, sim.tvecs)
     positions = tmp_path / "positions.json"
     positions.write_text(
@@ -103,9 +103,12 @@ def test_dsc4_with_board_positions_gives_rca(sim, sim_file, tmp_path):
     )
     assert code == 0
     data = json.loads(out.read_text())
-    assert len(data["D"]) == 5 and data["rca"] < 0.05 and data["pareto_fitness"] > 0
-    assert data["rca_method_poses"] < 0.05
-    assert set(data["rca_views"]) <= set(sim.corners.names)
+    assert len(data["D"]) == 5 and data["board_distance_error"] < 0.05
+    assert data["weighted_fitness"] > 0
+    assert data["board_distance_error_method_poses"] < 0.05
+    assert set(data["board_distance_views"]) <= set(sim.corners.names)
+    # the kit's scores no longer carry the thesis's names (eq. 12-13 are thesis_scores)
+    assert "rca" not in data and "pareto_fitness" not in data
 
 
 def test_clicks_input(sim, tmp_path):

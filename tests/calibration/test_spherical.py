@@ -1,11 +1,12 @@
-"""rect2sphere / sphere2rect: known points, round trips, the stated degenerate conventions."""
+"""rect2sphere / sphere2rect: known points, round trips, the stated degenerate conventions;
+pixel_polar against a port of Spherical_s.m (A.3)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calibration.spherical import rect2sphere, sphere2rect
+from calibration.spherical import pixel_polar, rect2sphere, sphere2rect
 
 
 @pytest.mark.parametrize(
@@ -45,3 +46,47 @@ def test_errors():
         sphere2rect(-1.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="finite"):
         sphere2rect(1.0, np.inf, 0.0)
+
+
+def _listing_theta(x: float, y: float) -> float:
+    """theta of Spherical_s.m (A.3), ported line by line (atand, then its quadrant branches)."""
+    theta = float(np.degrees(np.arctan(x / y)))
+    if x >= 0 and y >= 0:
+        pass
+    elif x > 0 and y < 0:
+        theta += 180
+    elif x < 0 and y < 0:
+        theta += 180
+    elif x < 0 and y > 0:
+        theta += 360
+    return theta
+
+
+def test_pixel_polar_matches_the_listing_off_the_axes():
+    rng = np.random.default_rng(3)
+    center = (320.0, 240.0)
+    pixels = rng.uniform([0, 0], [640, 480], size=(200, 2))
+    r, theta, phi = pixel_polar(pixels, center)
+    x, y = pixels[:, 0] - center[0], -(pixels[:, 1] - center[1])  # image up is +y
+    np.testing.assert_allclose(theta, [_listing_theta(a, b) for a, b in zip(x, y, strict=True)])
+    np.testing.assert_allclose(r, np.hypot(x, y))
+    np.testing.assert_allclose(phi, np.degrees(np.arctan(r / 1.0)))  # z = 1: ~90 deg
+
+
+@pytest.mark.parametrize(
+    ("pixel", "bearing"),
+    [((11.0, 9.0), 45.0), ((11.0, 11.0), 135.0), ((9.0, 11.0), 225.0), ((9.0, 9.0), 315.0)]
+    + [((10.0, 9.0), 0.0), ((11.0, 10.0), 90.0), ((10.0, 11.0), 180.0), ((9.0, 10.0), 270.0)],
+)
+def test_pixel_polar_bearing_is_clockwise_from_image_up(pixel, bearing):
+    _, theta, _ = pixel_polar(np.array([pixel]), (10.0, 10.0))
+    assert theta[0] == pytest.approx(bearing)
+
+
+def test_pixel_polar_errors():
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
+        pixel_polar(np.zeros((3, 3)), (0.0, 0.0))
+    with pytest.raises(ValueError, match="center"):
+        pixel_polar(np.zeros((3, 2)), (0.0,))
+    with pytest.raises(ValueError, match="NaN"):
+        pixel_polar(np.array([[np.nan, 0.0]]), (0.0, 0.0))
