@@ -15,11 +15,29 @@ way IR boards are:
   squares, dark bars) for corner-detection tests.
 
 The dissertation's board sets are :data:`THESIS_SETS`: sparse 10, moderate 25, dense 47 boards.
+
+Two presets (:data:`PRESETS`, :func:`simulate_preset`, ``python -m calibration.simulator
+--preset NAME``): ``default``, the camera above, and ``thesis``, the dissertation's rig as far as
+it states it:
+
+- camera: 640 x 480 (Table 20, line ~4905), principal point (324, 241) ("the actual center is
+  about 324, 241", line ~4555), focal 265 px (DSC's 264.99, Table 17), parabolic mirror
+  ``xi = 1`` (line ~2460: xi "converged towards 1.0"); no distortion (the thesis gives none);
+- board: "five rows of seven squares or a total of 48 corner points" (Table 12, line ~2600),
+  i.e. the 6 x 8 grid of all square corners, border included (:data:`THESIS_BOARD_SIZE`); the
+  square size is not given, 0.1 m is kept;
+- partly obscured boards per set, Table 16 (line ~4250): sparse 4 of 10, moderate 5 of 25, dense
+  14 of 47 boards cut by the support bars, every other board clear of them
+  (:data:`THESIS_OBSCURED`); the text beside the table says instead that the moderate set had no
+  obscured board and the dense set ten: the table's counts are used. Table 16's "clarity"
+  (4 of 10, 16 of 25, 28 of 47 clear) is modelled as ``unclear_blur_px`` of blur on the other
+  boards.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -43,6 +61,17 @@ IR_CAMERA = MeiCamera(
 IR_IMAGE_SIZE = (640, 512)
 #: Board sets of the dissertation (number of board positions).
 THESIS_SETS = {"sparse": 10, "moderate": 25, "dense": 47}
+#: The dissertation's camera (``thesis`` preset, see the module docstring).
+THESIS_IR_CAMERA = MeiCamera(
+    K=np.array([[265.0, 0.0, 324.0], [0.0, 265.0, 241.0], [0.0, 0.0, 1.0]]), xi=1.0
+)
+THESIS_IMAGE_SIZE = (640, 480)
+#: (cols, rows) of the thesis's board points: 7 x 5 squares, all 8 x 6 = 48 corners.
+THESIS_BOARD_SIZE = (8, 6)
+#: Boards partly obscured by the support bars in each set (Table 16).
+THESIS_OBSCURED = {"sparse": 4, "moderate": 5, "dense": 14}
+#: Boards of each set judged clear (Table 16); the others are blurred in the ``thesis`` preset.
+THESIS_CLEAR = {"sparse": 4, "moderate": 16, "dense": 28}
 #: Support bars: (image azimuth in degrees, half-width in degrees) of each radial strip.
 SUPPORT_BARS = ((90.0, 4.0), (210.0, 4.0), (330.0, 4.0))
 #: Extra corner noise (pixels, per axis) per pixel of blur (modelling choice, see module doc).
@@ -114,6 +143,9 @@ def simulate_views(
     distance_range: tuple[float, float] = (0.8, 1.5),
     max_tilt_deg: float = 30.0,
     min_visible_fraction: float = 0.5,
+    obscured_boards: int | None = None,
+    unclear_boards: int = 0,
+    unclear_blur_px: float = 0.0,
     seed: int = 0,
 ) -> Simulation:
     """Boards at random poses around the camera, seen with noise, blur and occlusion.
@@ -128,13 +160,29 @@ def simulate_views(
     distance_range : distance of the board centres, metres
     max_tilt_deg : largest tilt of a board away from facing the camera
     min_visible_fraction : boards with fewer unoccluded corners are redrawn
+    obscured_boards : None (any board may be cut by the bars), or exactly this many boards (the
+        first ones) partly hidden by the bars and all others clear of them (Table 16)
+    unclear_boards, unclear_blur_px : the last ``unclear_boards`` boards get ``unclear_blur_px``
+        of blur instead of ``blur_px`` (Table 16's clarity)
 
     Returns
     -------
     Simulation
+
+    Raises
+    ------
+    ValueError
+        ``n_boards`` < 1, or ``obscured_boards`` / ``unclear_boards`` outside 0..n_boards.
+    RuntimeError
+        No placement satisfies the ranges within 100 tries per board.
     """
     if n_boards < 1:
         raise ValueError(f"n_boards must be at least 1, got {n_boards}")
+    for name, count in (("obscured_boards", obscured_boards), ("unclear_boards", unclear_boards)):
+        if count is not None and not 0 <= count <= n_boards:
+            raise ValueError(f"{name} must lie in 0..n_boards ({n_boards}), got {count}")
+    if obscured_boards is not None and obscured_boards and not support_bars:
+        raise ValueError("obscured_boards > 0 needs support_bars to obscure the boards with")
     rng = np.random.default_rng(seed)
     board = board_points(board_size, square)
     sigma = float(np.hypot(noise_px, BLUR_TO_NOISE * blur_px))
@@ -163,7 +211,14 @@ def simulate_views(
         )
         if np.mean(~hidden) < min_visible_fraction:
             continue
-        noisy = proj + rng.normal(scale=sigma, size=proj.shape)
+        if obscured_boards is not None and (len(img) < obscured_boards) != bool(hidden.any()):
+            continue
+        if len(img) >= n_boards - unclear_boards:
+            noisy = proj + rng.normal(
+                scale=float(np.hypot(noise_px, BLUR_TO_NOISE * unclear_blur_px)), size=proj.shape
+            )
+        else:
+            noisy = proj + rng.normal(scale=sigma, size=proj.shape)
         obj.append(board[~hidden])
         img.append(noisy[~hidden])
         rvecs.append(rvec)
@@ -177,6 +232,121 @@ def simulate_views(
         board_size=board_size,
     )
     return Simulation(corners, camera, np.array(rvecs), np.array(tvecs), np.array(n_occluded))
+
+
+@dataclass(frozen=True)
+class SimulatorPreset:
+    """A simulated rig: camera, image, board and per-set obscuration (see the module docstring).
+
+    Attributes
+    ----------
+    camera : the true intrinsics
+    image_size : (width, height), pixels
+    board_size : (cols, rows) board points; square : their spacing, metres
+    polar_range_deg, distance_range : where the board centres are drawn (degrees, metres)
+    obscured : board set -> boards partly hidden by the bars (None: left to chance)
+    clear : board set -> boards not blurred (None: all clear)
+    unclear_blur_px : blur of the boards that are not clear, pixels
+    """
+
+    camera: MeiCamera
+    image_size: tuple[int, int]
+    board_size: tuple[int, int]
+    square: float
+    polar_range_deg: tuple[float, float]
+    distance_range: tuple[float, float]
+    obscured: dict[str, int] | None = None
+    clear: dict[str, int] | None = None
+    unclear_blur_px: float = 0.0
+
+
+PRESETS = {
+    "default": SimulatorPreset(IR_CAMERA, IR_IMAGE_SIZE, (6, 9), 0.1, (40.0, 85.0), (0.8, 1.5)),
+    "thesis": SimulatorPreset(
+        THESIS_IR_CAMERA,
+        THESIS_IMAGE_SIZE,
+        THESIS_BOARD_SIZE,
+        0.1,
+        (35.0, 75.0),
+        (0.8, 1.5),
+        obscured=THESIS_OBSCURED,
+        clear=THESIS_CLEAR,
+        unclear_blur_px=1.5,
+    ),
+}
+
+
+def simulate_preset(
+    preset: str, board_set: str, *, noise_px: float = 0.2, seed: int = 0
+) -> Simulation:
+    """One of the thesis's board sets (:data:`THESIS_SETS`) seen through a preset rig.
+
+    Parameters
+    ----------
+    preset : a key of :data:`PRESETS`
+    board_set : ``sparse``, ``moderate`` or ``dense``
+    noise_px : corner noise, pixels per axis
+    seed : random placement and noise
+
+    Returns
+    -------
+    Simulation
+
+    Raises
+    ------
+    ValueError
+        Unknown preset or board set.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(PRESETS)}")
+    if board_set not in THESIS_SETS:
+        raise ValueError(
+            f"unknown board set {board_set!r}; expected one of {', '.join(THESIS_SETS)}"
+        )
+    rig = PRESETS[preset]
+    n = THESIS_SETS[board_set]
+    return simulate_views(
+        n,
+        camera=rig.camera,
+        image_size=rig.image_size,
+        board_size=rig.board_size,
+        square=rig.square,
+        noise_px=noise_px,
+        polar_range_deg=rig.polar_range_deg,
+        distance_range=rig.distance_range,
+        obscured_boards=None if rig.obscured is None else rig.obscured[board_set],
+        unclear_boards=0 if rig.clear is None else n - rig.clear[board_set],
+        unclear_blur_px=rig.unclear_blur_px,
+        seed=seed,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m calibration.simulator --preset thesis --set sparse --out corners.json``."""
+    import argparse
+
+    from calibration.corners_io import write_corners_json
+
+    parser = argparse.ArgumentParser(
+        prog="python -m calibration.simulator",
+        description="Write the corners of a simulated board set (a corner file for "
+        "python -m calibration --corners) and print the true camera.",
+    )
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    parser.add_argument("--set", dest="board_set", choices=sorted(THESIS_SETS), default="sparse")
+    parser.add_argument("--noise-px", type=float, default=0.2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="corner file (.json) to write")
+    args = parser.parse_args(argv)
+    sim = simulate_preset(args.preset, args.board_set, noise_px=args.noise_px, seed=args.seed)
+    write_corners_json(sim.corners, args.out)
+    K = sim.camera.K
+    print(
+        f"{args.preset} / {args.board_set}: {sim.corners.n_views} boards, "
+        f"{int(np.sum(sim.n_occluded > 0))} partly obscured; true fx {K[0, 0]:g} fy {K[1, 1]:g} "
+        f"cx {K[0, 2]:g} cy {K[1, 2]:g} xi {sim.camera.xi:g}; wrote {args.out}"
+    )
+    return 0
 
 
 def render_view(
@@ -229,3 +399,9 @@ def render_view(
         image = cv2.GaussianBlur(image, (0, 0), blur_px)
     image += np.random.default_rng(seed).normal(scale=noise_level, size=image.shape)
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
