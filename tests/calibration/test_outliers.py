@@ -60,11 +60,51 @@ def test_corner_indices_are_those_of_the_view_as_given():
         flag_outliers(residuals, ["a"])
 
 
+@pytest.fixture(scope="module")
+def raw_corners(shared):
+    """Corners detected on the 18 shared raw images (real life: one corner misses)."""
+    return detect_chessboards(shared / "data/omnicalib/catadioptric_images", (6, 9), 0.2)
+
+
 @pytest.mark.shared
 @pytest.mark.slow
-def test_the_missed_corner_of_the_raw_images_is_flagged(shared):
-    corners = detect_chessboards(shared / "data/omnicalib/catadioptric_images", (6, 9), 0.2)
+def test_the_missed_corner_of_the_raw_images_is_flagged(raw_corners):
+    corners = raw_corners
     flagged = outlier_report(calibrate_mei(corners), corners).flagged
     # measured: 12.jpg corner 11 misses by 12.0 px; the next largest residual is 2.8 px
     assert (flagged[0]["view"], flagged[0]["corner"]) == ("12.jpg", 11)
     assert flagged[0]["residual_px"] == pytest.approx(12.0, abs=1.0)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_the_missed_corner_of_the_raw_images_is_listed_as_rejected(raw_corners, tmp_path, capsys):
+    import json
+
+    from calibration.__main__ import main
+    from calibration.corners_io import write_corners_json
+
+    corner_file = write_corners_json(raw_corners, tmp_path / "raw.json")
+    out = tmp_path / "calib.json"
+    assert (
+        main(
+            [
+                "--corners",
+                str(corner_file),
+                "--method",
+                "mei",
+                "--reject-outliers",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    outliers = json.loads(out.read_text())["outliers"]
+    # measured: 3 corners rejected in one round (12.jpg 11 at 12.0 px, 9.jpg 2 and 1 at 2.8 and
+    # 2.4 px), none flagged after the refit, rms 0.56 -> 0.37 px
+    first = outliers["rejected"][0]
+    assert (first["view"], first["corner"], first["round"]) == ("12.jpg", 11, 1)
+    assert first["residual_px"] == pytest.approx(12.0, abs=1.0)
+    assert outliers["flagged"] == []
+    assert "12.jpg corner 11: 12.01 px" in capsys.readouterr().out
