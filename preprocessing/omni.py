@@ -1,12 +1,12 @@
 """Omnidirectional (O-D) "donut" images: unwrapping to a panorama, the inverse, and the
-polar / spherical coordinates of pixels (dissertation ch. 3.2, eq. 1-4 and 8-10).
+polar / spherical coordinates of pixels (dissertation sections 3.1.1 and 3.2.1, eq. 1-3 and 8-10).
 
 NumPy/OpenCV only. The remapping tables are computed once per camera geometry
 (:func:`unwrap_maps`, :func:`rewrap_maps`) and reused for every frame (:func:`unwrap`,
 :func:`rewrap` are one ``cv2.remap`` each).
 
 The equation numbers name the dissertation's steps these functions stand for (the pixel's polar
-coordinates, the panorama's sampling, the lift to the viewing sphere); the conventions below
+coordinates, the lift to the viewing sphere); the conventions below
 are this module's own, stated in full so that nothing depends on reading the thesis.
 
 Conventions (shared by every function here)
@@ -18,7 +18,7 @@ donut's centre ``(cx, cy)`` is the mirror axis' image (the principal point of ``
   azimuth ``theta = atan2(cy - v, u - cx)`` wrapped to ``[0, 2 pi)``: ``theta = 0`` points to the
   right of the centre (+u) and ``theta`` grows **counter-clockwise as the image is displayed**
   (towards the top of the image first), unless ``clockwise=True``.
-- Panorama of shape ``(H, W)`` (the dissertation's 181 x 1760 by default), eq. 3-4:
+- Panorama of shape ``(H, W)`` (181 x 1760 by default, Table 20; not an equation of the thesis):
   row ``i`` samples the radius ``r_i = r_outer - (r_outer - r_inner) * i / (H - 1)``, so
   **row 0 is the outer radius** (farthest from the centre: the top of the panorama for a camera
   looking up at its mirror) and row ``H - 1`` is the inner radius; column ``j`` samples the
@@ -181,7 +181,7 @@ def pixel_polar(
 def panorama_polar(
     r_inner: float, r_outer: float, out_shape: Sequence[int] = PANORAMA_SHAPE
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Radius of each panorama row and azimuth of each panorama column (eq. 3-4).
+    """Radius of each panorama row and azimuth of each panorama column (the kit's sampling).
 
     Returns
     -------
@@ -334,7 +334,7 @@ def rewrap(
 def spherical_coordinates(
     u: np.ndarray, v: np.ndarray, K: np.ndarray, xi: float, *, clockwise: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Spherical coordinates (r, theta, phi) of pixels under the unified mirror model (eq. 8-10).
+    """Spherical coordinates (r, theta, phi) of pixels, unified model, not eq. 4's mirror (eq. 2-3).
 
     The pixel is normalised with ``K`` (``m = K^-1 [u, v, 1]``) and lifted to the unit viewing
     sphere centred on the mirror's single viewpoint::

@@ -2,9 +2,9 @@
 
 With ``a_j(x)`` the activation of hidden unit ``j`` (a sigmoid, so in (0, 1)) for input ``x``:
 
-- eq. 26, the average activation of unit ``j`` over the ``m`` inputs of a batch:
+- eq. 24, the average activation of unit ``j`` over the ``m`` inputs of a batch:
   ``rho_hat_j = (1 / m) * sum_i a_j(x_i)``;
-- eq. 27, the penalty added to the reconstruction cost:
+- eq. 27, the penalty added to the reconstruction cost (eq. 25), with KL of eq. 26:
   ``beta * sum_j KL(rho || rho_hat_j)`` with
   ``KL(rho || rho_hat) = rho * log(rho / rho_hat) + (1 - rho) * log((1 - rho) / (1 - rho_hat))``.
 
@@ -22,7 +22,7 @@ EPSILON = 1e-7
 
 
 def kl_sparsity_penalty(activations, rho: float, beta: float):
-    """``beta * sum_j KL(rho || rho_hat_j)`` (eq. 26-27).
+    """``beta * sum_j KL(rho || rho_hat_j)`` (eq. 24, 26-27).
 
     Parameters
     ----------
