@@ -27,7 +27,8 @@ expanded terms, ``t1_s2`` is fixed to 0: at first order in theta an aspect ratio
 Fit: the linear initialisation of the Mei model (:func:`calibration.mei_calibration.
 initialise_from_grids`, parabolic mirror), its radial curve ``gamma tan(theta / 2)`` fitted by
 the odd polynomial, then Levenberg-Marquardt (MINPACK, ``scipy.optimize.least_squares``,
-finite-difference Jacobian) over intrinsics and poses. As in the Mei fit, views
+finite-difference Jacobian) over the radial intrinsics and the poses, then over all intrinsics
+and poses, each stopped at a relative cost decrease of :data:`FTOL`. As in the Mei fit, views
 whose RMS exceeds 10 x the median are deactivated and the fit repeated. Held-out error: poses of
 left-out views refitted on all their corners with the intrinsics fixed
 (:func:`fit_generic_poses`).
@@ -62,8 +63,15 @@ GENERIC_NAMES = (
     *(f"r{p}_{h}" for p in (1, 3, 5) for h in ("c1", "s1", "c2", "s2")),
     *(f"t{p}_{h}" for p in (1, 3, 5) for h in ("c1", "s1", "c2", "s2") if (p, h) != (1, "s2")),
 )
+ALL_INTRINSICS = np.ones(len(GENERIC_NAMES), dtype=bool)
+RADIAL_INTRINSICS = np.arange(len(GENERIC_NAMES)) < 8  # fx, fy, cx, cy, k2..k5
+NO_INTRINSICS = np.zeros(len(GENERIC_NAMES), dtype=bool)
 #: scipy least_squares method of every generic fit (MINPACK Levenberg-Marquardt).
 SOLVER = "lm"
+#: Relative cost decrease at which a fit stops. Tighter, the solver crawls along the flat
+#: directions of the Fourier terms for hundreds of iterations (273 on the thesis preset's sparse
+#: set at scipy's 1e-8, 42 s) for changes far below a pixel.
+FTOL = 1e-6
 #: A view whose RMS exceeds this many times the median view RMS is deactivated.
 EXPLODE_FACTOR = 10.0
 
@@ -181,19 +189,25 @@ def _camera_points(obj: np.ndarray, view: np.ndarray, poses: np.ndarray) -> np.n
     return np.einsum("mij,mj->mi", R, obj) + poses[view, 3:]
 
 
-def _solve(obj, img, view, n_views, intrinsics, poses, free_intrinsics: bool):
-    n_i = len(GENERIC_NAMES) if free_intrinsics else 0
+def _solve(obj, img, view, n_views, intrinsics, poses, free: np.ndarray):
+    """Least squares over the ``free`` intrinsics (bool mask) and every pose."""
+    free = np.asarray(free, dtype=bool)
+    n_i = int(free.sum())
+
+    def unpack(x):
+        v = np.array(intrinsics, dtype=np.float64)
+        v[free] = x[:n_i]
+        return v, x[n_i:].reshape(n_views, 6)
 
     def residuals(x):
-        v = x[:n_i] if free_intrinsics else intrinsics
-        proj = _project(v, _camera_points(obj, view, x[n_i:].reshape(n_views, 6)))
-        res = proj - img
+        v, p = unpack(x)
+        res = _project(v, _camera_points(obj, view, p)) - img
         return np.where(np.isfinite(res), res, 1e3).ravel()
 
-    x0 = np.concatenate([intrinsics if free_intrinsics else [], poses.ravel()])
-    result = least_squares(residuals, x0, method=SOLVER, x_scale="jac")
-    v = result.x[:n_i] if free_intrinsics else intrinsics
-    return np.array(v), result.x[n_i:].reshape(n_views, 6), result
+    x0 = np.concatenate([np.asarray(intrinsics, dtype=np.float64)[free], poses.ravel()])
+    result = least_squares(residuals, x0, method=SOLVER, x_scale="jac", ftol=FTOL)
+    v, p = unpack(result.x)
+    return v, p, result
 
 
 def _split(res: np.ndarray, counts: list[int]) -> list[np.ndarray]:
@@ -223,7 +237,7 @@ def fit_generic_poses(
         rv, tv = poses_from_rays(obj, _radial_rays(camera, img))
         poses[idx, :3], poses[idx, 3:] = rv, tv
     obj, img, view = stack_views(object_points, image_points)
-    _, poses, result = _solve(obj, img, view, n, camera.vector, poses, free_intrinsics=False)
+    _, poses, result = _solve(obj, img, view, n, camera.vector, poses, NO_INTRINSICS)
     return poses[:, :3].copy(), poses[:, 3:].copy(), _split(result.fun, counts)
 
 
@@ -322,8 +336,12 @@ def calibrate_generic(
             points = _camera_points(obj, view, pose_array)
             theta = np.arccos(np.clip(points[:, 2] / np.linalg.norm(points, axis=1), -1, 1))
             camera = _initial_camera(mei.K[0, 0], (mei.K[0, 2], mei.K[1, 2]), theta.max())
+        # the radial model first: the Fourier terms then start near their minimum
+        vector, pose_array, _ = _solve(
+            obj, img, view, len(used), camera.vector, pose_array, RADIAL_INTRINSICS
+        )
         vector, pose_array, result = _solve(
-            obj, img, view, len(used), camera.vector, pose_array, free_intrinsics=True
+            obj, img, view, len(used), vector, pose_array, ALL_INTRINSICS
         )
         camera = GenericCamera(vector)
         counts = [len(corners.object_points[i]) for i in used]

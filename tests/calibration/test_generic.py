@@ -151,7 +151,7 @@ def test_generic_on_the_shared_corners(shared):
 
     corners = read_corners(shared / "data/omnicalib/omni_calib_data.xml")
     result, _ = calibrate(corners, "generic")
-    # measured (docs/thesis.md): rms 0.7646 px, holdout_rms 0.807 px, all 15 views
+    # measured (docs/thesis.md): rms 0.7646 px, holdout_rms 0.8005 px, all 15 views
     assert result["views_used"] == 15
     assert result["rms"] == pytest.approx(0.7646, abs=0.01)
-    assert result["holdout_rms"] == pytest.approx(0.807, abs=0.02)
+    assert result["holdout_rms"] == pytest.approx(0.8005, abs=0.02)
