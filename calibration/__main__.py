@@ -77,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         choices=(4, 5),
         default=4,
-        help="Mei distortion: 4 = k1 k2 p1 p2 (OpenCV omnidir), 5 = + k3 (thesis)",
+        help="Mei distortion: 4 = k1 k2 p1 p2 (OpenCV omnidir; also A.2, whose est_dist leaves "
+        "k3 at 0), 5 = + k3",
     )
     method.add_argument(
         "--centre-rule",

@@ -9,7 +9,8 @@ Conventions follow OpenCV's ``cv::omnidir`` (so results compare with ``cv2.omnid
 4. radial-tangential distortion ``D = (k1, k2, p1, p2[, k3])`` with ``r2 = x^2 + y^2``:
    ``xd = x (1 + k1 r2 + k2 r2^2 + k3 r2^3) + 2 p1 x y + p2 (r2 + 2 x^2)``,
    ``yd = y (1 + k1 r2 + k2 r2^2 + k3 r2^3) + p1 (r2 + 2 y^2) + 2 p2 x y``;
-   (4 terms as in OpenCV's omnidir, 5 as in Mei's toolbox and the dissertation);
+   (4 terms as in OpenCV's omnidir, 5 as in Mei's toolbox and the dissertation's model, whose A.2
+   fit estimates the first four only);
 5. pixels: ``u = fx xd + skew yd + cx``, ``v = fy yd + cy`` (``K = [[fx, skew, cx], [0, fy, cy],
    [0, 0, 1]]``).
 

@@ -250,7 +250,8 @@ def calibrate_mei(
     Parameters
     ----------
     corners : all corners of every view (at least 3 views)
-    distortion_terms : 4 (k1, k2, p1, p2: OpenCV's omnidir) or 5 (+ k3: Mei's toolbox, thesis)
+    distortion_terms : 4 (k1, k2, p1, p2: OpenCV's omnidir; A.2's est_dist = [1;1;1;1;0]) or 5
+        (+ k3, which Mei's toolbox can estimate and A.2 does not)
     fix_skew : keep skew = 0 (``CALIB_FIX_SKEW``)
     solver, jacobian : see :func:`bundle_adjust`
     explode_factor : a view whose RMS exceeds this many times the median view RMS is deactivated
