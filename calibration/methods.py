@@ -183,21 +183,9 @@ def calibrate(
         used_corners.object_points, used_corners.image_points, fit.camera
     )
     refit = (rms_of(refit_residuals), np.array([rms_of([r]) for r in refit_residuals]))
-    notes = []
-    holdout = None
-    if holdout_folds and used_corners.n_views >= 4:
-        holdout = holdout_rms(
-            used_corners,
-            lambda train: fit_this(train).camera,
-            folds=holdout_folds,
-            seed=seed,
-        )
-        if holdout.failures:
-            notes.append(f"{len(holdout.failures)} hold-out fold(s) failed: {holdout.failures}")
-    elif holdout_folds:
-        notes.append(f"holdout skipped: {used_corners.n_views} views, at least 4 needed")
-    else:
-        notes.append("holdout skipped (holdout_folds=0)")
+    holdout, notes = _holdout_and_notes(
+        used_corners, lambda train: fit_this(train).camera, holdout_folds, seed
+    )
     if method in ("dsc", "dsc4"):
         notes.append(
             f"{method} fits {'one centre point' if method == 'dsc' else 'the four outer corners'} "
@@ -237,6 +225,23 @@ def calibrate(
         projection_uncertainty=projection,
     )
     return result, diagnostics
+
+
+def _holdout_and_notes(
+    used_corners: CornerSet, fit_intrinsics, holdout_folds: int, seed: int, **kw
+):
+    """(HoldoutResult or None, notes): the k-fold held-out error when at least 4 views allow it."""
+    notes = []
+    holdout = None
+    if holdout_folds and used_corners.n_views >= 4:
+        holdout = holdout_rms(used_corners, fit_intrinsics, folds=holdout_folds, seed=seed, **kw)
+        if holdout.failures:
+            notes.append(f"{len(holdout.failures)} hold-out fold(s) failed: {holdout.failures}")
+    elif holdout_folds:
+        notes.append(f"holdout skipped: {used_corners.n_views} views, at least 4 needed")
+    else:
+        notes.append("holdout skipped (holdout_folds=0)")
+    return holdout, notes
 
 
 def _add_mei_uncertainty(
@@ -334,25 +339,14 @@ def _generic(corners: CornerSet, *, holdout_folds: int, seed: int):
         "generic (BL3): Kannala-Brandt central model with Fourier-series distortion terms; "
         "K, xi and D are null (not the Mei model), its intrinsics are in 'generic'"
     ]
-    holdout = None
-    if holdout_folds and used_corners.n_views >= 4:
 
-        def fit_intrinsics(train: CornerSet) -> GenericCamera:
-            return calibrate_generic(train).camera
+    def fit_intrinsics(train: CornerSet) -> GenericCamera:
+        return calibrate_generic(train).camera
 
-        holdout = holdout_rms(
-            used_corners,
-            fit_intrinsics,
-            folds=holdout_folds,
-            seed=seed,
-            refit_poses=fit_generic_poses,
-        )
-        if holdout.failures:
-            notes.append(f"{len(holdout.failures)} hold-out fold(s) failed: {holdout.failures}")
-    elif holdout_folds:
-        notes.append(f"holdout skipped: {used_corners.n_views} views, at least 4 needed")
-    else:
-        notes.append("holdout skipped (holdout_folds=0)")
+    holdout, holdout_notes = _holdout_and_notes(
+        used_corners, fit_intrinsics, holdout_folds, seed, refit_poses=fit_generic_poses
+    )
+    notes += holdout_notes
     used = [corners.names[i] for i in fit.views_used]
     underdetermined = fit.n_unknowns > fit.n_residuals
     if underdetermined:
