@@ -27,7 +27,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
+from deepfusenet.runtime import engines
+from deepfusenet.runtime.onnx_metadata import ModelInfo
 from preprocessing.image_io import images_by_stem
 
 DEFAULT_THRESHOLD = 0.5
@@ -100,14 +101,19 @@ class DenseRuntime:
     Parameters
     ----------
     model_path : ``.onnx`` file written by ``export.py`` for a ``segmenter.keras``
-    threads : onnxruntime intra-op threads (default: onnxruntime's choice, all cores)
+    threads : inference threads (default: the engine's choice, all cores)
     scale : run at this fraction of the frame's resolution, in (0, 1] (module docstring)
-    session : an already loaded ``onnxruntime.InferenceSession`` of ``model_path``
+    session : an already opened session of ``model_path`` (then no engine options)
+    engine, engine_precision, cache_dir : the inference engine
+        (:func:`deepfusenet.runtime.engines.open_engine`: ``"onnxruntime"``, ``"openvino"`` or
+        ``"auto"``; ``"fp32"`` / ``"bf16"`` or None; OpenVINO's compiled-model cache)
 
     Attributes
     ----------
     info : the file's :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo`
     threshold : the operating threshold of the metadata (else :data:`DEFAULT_THRESHOLD`)
+    engine : the :class:`~deepfusenet.runtime.engines.EngineReport` of the engine it runs on
+        (None when ``session`` was given)
 
     Raises
     ------
@@ -123,10 +129,16 @@ class DenseRuntime:
         threads: int | None = None,
         scale: float = 1.0,
         session: Any = None,
+        engine: str = "onnxruntime",
+        engine_precision: str | None = None,
+        cache_dir: str | Path | None = None,
     ) -> None:
         self.path = Path(model_path)
         self.scale = check_scale(scale)
-        self.session = session if session is not None else load_session(self.path, threads=threads)
+        self.session, self.engine = engines.runtime_session(
+            self.path, session, engine=engine, precision=engine_precision, threads=threads,
+            cache_dir=cache_dir,
+        )  # fmt: skip
         props = self.session.get_modelmeta().custom_metadata_map
         self.info = ModelInfo.from_props(props, source=str(self.path))
         if not self.info.is_dense:

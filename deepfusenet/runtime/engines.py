@@ -5,13 +5,22 @@
 :class:`~deepfusenet.runtime.vegetation_runtime.VegetationRuntime` and
 :class:`~deepfusenet.runtime.dense_inference.DenseRuntime` run on either engine unchanged.
 
-``auto`` picks OpenVINO where it is installed (``pip install ".[openvino]"``) and the CPU has
-native bf16 or int8 matrix units (``/proc/cpuinfo`` flags :data:`MATRIX_UNIT_FLAGS`), in bf16;
-onnxruntime fp32 elsewhere. Any precision other than onnxruntime fp32 is checked on its first
-``run`` against onnxruntime fp32 on the same inputs (top-1 agreement >= :data:`MIN_TOP1_AGREEMENT`
-for classifiers, pixel agreement >= :data:`MIN_PIXEL_AGREEMENT` for a dense segmenter): an explicit
-choice that misses the bar raises ValueError naming engine and precision; ``auto`` falls back to
-onnxruntime fp32, printing one line and recording it (:attr:`EngineReport.fallback`).
+``auto`` tries OpenVINO fp32 first where it is installed (``pip install ".[openvino]"``) and the
+CPU has native bf16 or int8 matrix units (``/proc/cpuinfo`` flags :data:`MATRIX_UNIT_FLAGS`);
+bf16 only when asked for (``precision="bf16"``). Any engine other than onnxruntime is checked
+against onnxruntime fp32 before it is trusted: on the pairs the export stored in the file
+(:mod:`deepfusenet.runtime.parity_pairs`, checked when the engine opens), or, in a file exported
+before they were stored, on its first ``run`` against onnxruntime on the same file and inputs.
+The bar is top-1 agreement >= :data:`MIN_TOP1_AGREEMENT` for classifiers, pixel agreement >=
+:data:`MIN_PIXEL_AGREEMENT` (at the segmenter's operating threshold) for a dense segmenter. An
+explicit choice that misses the bar raises ValueError naming engine and precision; ``auto`` falls
+back to onnxruntime. Every way ``auto`` ends on onnxruntime (OpenVINO absent, no matrix units,
+OpenVINO cannot compile the file, parity missed) prints one line on stderr and is recorded in
+:attr:`EngineReport.fallback`: never a silent fallback.
+
+An int8 export (QDQ, ``deepfusenet.precision`` ``int8-qdq``) runs in int8 on both engines: its
+engine precision is reported as ``int8`` (``int8+bf16`` when OpenVINO's bf16 hint also applies to
+its float parts). Its stored outputs are the fp32 file's, so its check is int8 against fp32.
 
 Neither engine is imported at import time; nothing here imports TensorFlow.
 """
@@ -43,12 +52,12 @@ class EngineReport:
     Attributes
     ----------
     engine : ``"onnxruntime"`` or ``"openvino"`` (the one running now, after any fallback)
-    engine_precision : ``"fp32"`` or ``"bf16"``
+    engine_precision : ``"fp32"``, ``"bf16"``, ``"int8"`` or ``"int8+bf16"`` (an int8 export)
     startup_s : seconds to load (and for OpenVINO compile, or read from its cache) the model
     reason : why this engine was chosen (``auto``'s reasoning, or "requested")
     requested : the ``--engine`` asked for
     parity : the first-use parity check's result line, or None when none was needed (yet)
-    fallback : the line saying why ``auto`` fell back to onnxruntime fp32, or None
+    fallback : the line saying why ``auto`` runs onnxruntime (it was printed too), or None
     """
 
     engine: str
@@ -103,7 +112,7 @@ def resolve_engine(
     ----------
     engine : one of :data:`ENGINES`
     precision : one of :data:`PRECISIONS`, or None for the engine's default (onnxruntime fp32;
-        OpenVINO bf16 on a CPU with matrix units, else fp32)
+        ``auto``: fp32 first; ``openvino``: bf16 on a CPU with bf16 units, else fp32)
     flags, have_openvino : the CPU flags and OpenVINO presence (default: this machine's)
 
     Raises
@@ -130,6 +139,7 @@ def resolve_engine(
             engine, reason = "onnxruntime", "auto: the CPU has no bf16/int8 matrix units"
         else:
             engine, reason = "openvino", f"auto: openvino installed, CPU has {', '.join(units)}"
+            precision = precision or "fp32"
         if engine == "onnxruntime" and precision == "bf16":
             reason += "; bf16 needs openvino, running fp32"
             precision = "fp32"
@@ -254,21 +264,55 @@ def min_agreement(kind: str) -> float:
     return MIN_TOP1_AGREEMENT if kind == "top-1" else MIN_PIXEL_AGREEMENT
 
 
+def decision_count(output: np.ndarray) -> int:
+    """How many decisions :func:`agreement` compares in ``output``: rows of a (N, C) classifier
+    output, pixels of a (N, H, W, C) map."""
+    shape = np.shape(output)
+    return int(shape[0]) if len(shape) == 2 else int(np.prod(shape[:-1]))
+
+
+def int8_file(props: dict[str, str]) -> bool:
+    """Whether the model's metadata says it is the int8 (QDQ) export."""
+    from deepfusenet.runtime.onnx_metadata import PREFIX
+
+    return props.get(PREFIX + "precision") == "int8-qdq"
+
+
+def engine_precision_of(props: dict[str, str], precision: str) -> str:
+    """The precision an engine running at ``precision`` computes a model of ``props`` in."""
+    if not int8_file(props):
+        return precision
+    return "int8" if precision == "fp32" else f"int8+{precision}"
+
+
+def operating_threshold(props: dict[str, str]) -> float:
+    """The probability a dense map's pixels are compared at: the segmenter's metadata threshold,
+    else 0.5."""
+    from deepfusenet.runtime.onnx_metadata import PREFIX
+
+    return float(props.get(PREFIX + "threshold", 0.5))
+
+
 class ParityCheckedSession:
-    """A candidate session whose first ``run`` is compared with onnxruntime fp32 on the same feeds.
+    """A candidate session trusted only once it agrees with onnxruntime fp32.
+
+    :meth:`check_stored` compares it with the outputs the export stored (called by
+    :func:`open_engine` when the file has them); otherwise its first :meth:`run` is compared with
+    onnxruntime on the same file and feeds.
 
     Parameters
     ----------
     candidate : the session to check (:class:`OpenVinoSession`)
-    path : the ``.onnx`` file, loaded in onnxruntime fp32 for the reference on first use
+    path : the ``.onnx`` file, loaded in onnxruntime for the reference (and any fallback)
     report : the :class:`EngineReport`, updated with the parity line (and any fallback)
-    fall_back : on a miss, run onnxruntime fp32 from then on (``auto``) instead of raising
+    fall_back : on a miss, run onnxruntime from then on (``auto``) instead of raising
     threads : onnxruntime threads of the reference
 
     Attributes
     ----------
-    threshold : the probability a dense map's pixels are compared at (``open_runtime`` sets the
-        segmenter's operating threshold; default 0.5)
+    threshold : the probability a dense map's pixels are compared at (the segmenter's operating
+        threshold from the metadata, :func:`operating_threshold`)
+    checked : whether the check has run
     """
 
     def __init__(
@@ -286,7 +330,7 @@ class ParityCheckedSession:
         self.fall_back = fall_back
         self.threads = threads
         self.checked = False
-        self.threshold = 0.5
+        self.threshold = operating_threshold(candidate.get_modelmeta().custom_metadata_map)
 
     def get_modelmeta(self) -> Any:
         return self.active.get_modelmeta()
@@ -294,36 +338,82 @@ class ParityCheckedSession:
     def get_inputs(self) -> list[Any]:
         return self.active.get_inputs()
 
+    def check_stored(self, pairs: Any) -> None:
+        """Compare the candidate with the export's stored onnxruntime fp32 outputs on its pairs.
+
+        Parameters
+        ----------
+        pairs : :class:`deepfusenet.runtime.parity_pairs.StoredPairs`
+
+        Raises
+        ------
+        ValueError
+            The candidate misses the bar and may not fall back (names engine and precision).
+        """
+        agreeing = compared = 0
+        largest = 0.0
+        kind = "top-1"
+        for feeds, reference in zip(pairs.feeds, pairs.outputs, strict=True):
+            (output,) = self.active.run(None, feeds)[:1]
+            share, kind = agreement(reference, output, self.threshold)
+            count = decision_count(reference)
+            agreeing += share * count
+            compared += count
+            if np.shape(reference) == np.shape(output):
+                largest = max(largest, float(np.abs(reference - output).max()))
+        share = agreeing / compared
+        where = f"the {compared} {kind} decisions of the export's stored pairs ({pairs.source})"
+        self._judge(share, kind, largest, f"vs onnxruntime fp32 on {where}")
+
     def run(self, output_names: list[str] | None, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         outputs = self.active.run(output_names, feeds)
         if self.checked:
             return outputs
-        self.checked = True
         from deepfusenet.runtime.onnx_metadata import load_session
 
         reference_session = load_session(self.path, threads=self.threads)
         reference = reference_session.run(output_names, feeds)
         share, kind = agreement(reference[0], outputs[0], self.threshold)
+        same_shape = np.shape(reference[0]) == np.shape(outputs[0])
+        largest = float(np.abs(reference[0] - outputs[0]).max()) if same_shape else float("nan")
+        what = engine_precision_of(self.get_modelmeta().custom_metadata_map, "fp32")
+        where = "the first input (the file stores no parity pairs: an export from before they were)"
+        accepted = self._judge(
+            share, kind, largest, f"vs onnxruntime {what} on {where}", reference_session
+        )
+        return outputs if accepted else reference
+
+    def _judge(
+        self, share: float, kind: str, largest: float, compared: str, reference: Any = None
+    ) -> bool:
+        """Record the verdict; on a miss raise, or (``fall_back``) switch to onnxruntime."""
+        self.checked = True
         bar = min_agreement(kind)
         name = f"{self.report.engine} {self.report.engine_precision}"
         line = (
-            f"{name} vs onnxruntime fp32 on the first input: {kind} agreement {share:.2%} "
-            f"(bar {bar:.1%}), max |diff| {np.abs(reference[0] - outputs[0]).max():.3g}"
+            f"{name} {compared}: {kind} agreement {share:.2%} (bar {bar:.1%}), "
+            f"max |diff| {largest:.3g}"
         )
         self.report.parity = line
         if share >= bar:
             print(f"engine parity: {line}", file=sys.stderr)
-            return outputs
+            return True
         if not self.fall_back:
             raise ValueError(
                 f"--engine {self.report.engine} --engine-precision {self.report.engine_precision} "
                 f"misses its parity bar: {line}; use --engine-precision fp32 or --engine onnxruntime"
             )
-        self.report.fallback = f"{name} refused ({line}); falling back to onnxruntime fp32"
+        from deepfusenet.runtime.onnx_metadata import load_session
+
+        self.active = reference or load_session(self.path, threads=self.threads)
+        props = self.active.get_modelmeta().custom_metadata_map
+        fallback_precision = engine_precision_of(props, "fp32")
+        self.report.fallback = (
+            f"{name} refused ({line}); falling back to onnxruntime {fallback_precision}"
+        )
         print(f"engine: {self.report.fallback}", file=sys.stderr)
-        self.active = reference_session
-        self.report.engine, self.report.engine_precision = "onnxruntime", "fp32"
-        return reference
+        self.report.engine, self.report.engine_precision = "onnxruntime", fallback_precision
+        return False
 
 
 def open_engine(
@@ -336,26 +426,77 @@ def open_engine(
 ) -> tuple[Any, EngineReport]:
     """A session of ``path`` on the engine ``engine`` / ``precision`` resolve to, and its report.
 
-    The session has ``get_modelmeta``, ``get_inputs`` and ``run`` as ``onnxruntime``'s.
+    The session has ``get_modelmeta``, ``get_inputs`` and ``run`` as ``onnxruntime``'s. A
+    candidate engine is checked here on the pairs the file stores (module docstring), so a refusal
+    comes before the first frame; ``startup_s`` covers loading (and compiling) only.
 
     Raises
     ------
     ValueError
-        As :func:`resolve_engine`; the file is missing or does not load.
+        As :func:`resolve_engine`; the file is missing or does not load; an explicit engine that
+        misses its parity bar on the stored pairs.
     """
+    from deepfusenet.runtime import parity_pairs
     from deepfusenet.runtime.onnx_metadata import load_session
 
     chosen, chosen_precision, reason = resolve_engine(engine, precision)
+    fallback = None
     start = time.perf_counter()
+    if chosen == "openvino":
+        try:
+            session: Any = OpenVinoSession(
+                path, chosen_precision, threads=threads, cache_dir=cache_dir
+            )
+        except ValueError as error:
+            if engine != "auto" or not Path(path).is_file():
+                raise
+            fallback = f"openvino {chosen_precision} did not open ({error})"
+            chosen, chosen_precision = "onnxruntime", "fp32"
     if chosen == "onnxruntime":
-        session: Any = load_session(path, threads=threads)
-    else:
-        session = OpenVinoSession(path, chosen_precision, threads=threads, cache_dir=cache_dir)
+        session = load_session(path, threads=threads)
+    startup = round(time.perf_counter() - start, 4)
+    props = session.get_modelmeta().custom_metadata_map
     report = EngineReport(
-        chosen, chosen_precision, round(time.perf_counter() - start, 4), reason, requested=engine
+        chosen, engine_precision_of(props, chosen_precision), startup, reason, requested=engine
     )
+    if engine == "auto" and chosen == "onnxruntime":
+        why = fallback or reason
+        report.fallback = f"{why}; running onnxruntime {report.engine_precision}"
+        print(f"engine: {report.fallback}", file=sys.stderr)
     if chosen != "onnxruntime":
         session = ParityCheckedSession(
             session, Path(path), report, fall_back=engine == "auto", threads=threads
         )
+        stored = parity_pairs.stored_pairs(props, source=str(path))
+        if stored is not None:
+            session.check_stored(stored)
     return session, report
+
+
+def runtime_session(
+    path: str | Path,
+    session: Any = None,
+    *,
+    engine: str = "onnxruntime",
+    precision: str | None = None,
+    threads: int | None = None,
+    cache_dir: str | Path | None = None,
+) -> tuple[Any, EngineReport | None]:
+    """What a runtime constructor runs on: ``session`` as given (report None: whoever opened it
+    holds it), else :func:`open_engine` of ``path``.
+
+    Raises
+    ------
+    ValueError
+        ``session`` given together with an engine choice; as :func:`open_engine`.
+    """
+    if session is None:
+        return open_engine(
+            path, engine=engine, precision=precision, threads=threads, cache_dir=cache_dir
+        )
+    if engine != "onnxruntime" or precision is not None or cache_dir is not None:
+        raise ValueError(
+            "an already opened session was given together with engine / engine_precision / "
+            "cache_dir: give one or the other (open_engine opens a session on an engine)"
+        )
+    return session, None

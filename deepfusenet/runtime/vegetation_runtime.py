@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from deepfusenet.runtime import dense_inference, engines, windowed_inference
-from deepfusenet.runtime.onnx_metadata import ModelInfo, load_session
+from deepfusenet.runtime.onnx_metadata import ModelInfo
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
 from preprocessing.registration_file import Registration, aligned_pair, read_registration
@@ -106,12 +106,18 @@ class VegetationRuntime:
     Parameters
     ----------
     model_path : ``.onnx`` file written by ``export.py``
-    threads : onnxruntime intra-op threads (default: onnxruntime's choice, all cores)
-    batch_size : windows per onnxruntime call
+    threads : inference threads (default: the engine's choice, all cores)
+    batch_size : windows per inference call
+    session : an already opened session of ``model_path`` (then no engine options)
+    engine, engine_precision, cache_dir : the inference engine
+        (:func:`deepfusenet.runtime.engines.open_engine`: ``"onnxruntime"``, ``"openvino"`` or
+        ``"auto"``; ``"fp32"`` / ``"bf16"`` or None; OpenVINO's compiled-model cache)
 
     Attributes
     ----------
     info : :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo` read from the file
+    engine : the :class:`~deepfusenet.runtime.engines.EngineReport` of the engine it runs on
+        (None when ``session`` was given)
 
     Raises
     ------
@@ -133,11 +139,17 @@ class VegetationRuntime:
         threads: int | None = None,
         batch_size: int = DEFAULT_BATCH_SIZE,
         session=None,
+        engine: str = "onnxruntime",
+        engine_precision: str | None = None,
+        cache_dir: str | Path | None = None,
     ) -> None:
         path = Path(model_path)
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        self.session = session if session is not None else load_session(path, threads=threads)
+        self.session, self.engine = engines.runtime_session(
+            path, session, engine=engine, precision=engine_precision, threads=threads,
+            cache_dir=cache_dir,
+        )  # fmt: skip
         props = self.session.get_modelmeta().custom_metadata_map
         self.info: ModelInfo = ModelInfo.from_props(props, source=str(path))
         if self.info.is_dense:
@@ -292,8 +304,6 @@ def open_runtime(
     props = session.get_modelmeta().custom_metadata_map
     if ModelInfo.from_props(props, source=str(model_path)).is_dense:
         runtime = dense_inference.DenseRuntime(model_path, scale=scale, session=session)
-        if isinstance(session, engines.ParityCheckedSession):
-            session.threshold = runtime.threshold  # parity at the operating point
     elif scale != 1.0:
         raise ValueError("--scale is for segmenter exports; a window classifier uses --window")
     else:
@@ -569,12 +579,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine",
         choices=engines.ENGINES,
         default="onnxruntime",
-        help="auto: openvino where installed and the CPU has bf16/int8 matrix units, else onnxruntime",
+        help="auto: openvino fp32 where installed, the CPU has bf16/int8 matrix units and it "
+        "matches onnxruntime on the export's stored pairs, else onnxruntime (said and recorded)",
     )
     engine_group.add_argument(
         "--engine-precision",
         choices=engines.PRECISIONS,
-        help="openvino's inference precision (default: bf16 where the CPU has it); parity-checked",
+        help="openvino's inference precision (default: auto fp32, openvino bf16 where the CPU "
+        "has it); parity-checked; an int8 export runs int8 either way",
     )
     engine_group.add_argument(
         "--engine-cache",

@@ -17,10 +17,12 @@ VNNI_ONLY = {"avx2", "avx512f", "avx512_vnni"}
 PLAIN = {"fpu", "avx2"}
 
 
-def test_auto_picks_openvino_bf16_on_a_matrix_unit_cpu():
+def test_auto_tries_openvino_fp32_first_on_a_matrix_unit_cpu_and_bf16_only_when_asked():
     engine, precision, reason = resolve_engine("auto", flags=AMX, have_openvino=True)
-    assert (engine, precision) == ("openvino", "bf16")
+    assert (engine, precision) == ("openvino", "fp32")
     assert "amx_bf16" in reason
+    assert resolve_engine("auto", "bf16", flags=AMX, have_openvino=True)[:2] == ("openvino", "bf16")
+    assert resolve_engine("openvino", flags=AMX, have_openvino=True)[:2] == ("openvino", "bf16")
 
 
 def test_auto_on_int8_units_only_runs_openvino_fp32():
@@ -174,3 +176,116 @@ def test_open_runtime_checks_a_segmenter_at_its_operating_threshold(tmp_path):
     assert isinstance(runtime.session, ParityCheckedSession)
     assert runtime.session.threshold == pytest.approx(0.7) == runtime.threshold
     assert (runtime.engine.engine, runtime.engine.requested) == ("openvino", "openvino")
+
+
+def test_auto_without_openvino_announces_and_records_running_onnxruntime(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setattr(engines, "openvino_installed", lambda: False)
+    path = write_segmenter(tmp_path / "seg.onnx")
+    session, report = engines.open_engine(path, engine="auto")
+    assert (report.engine, report.engine_precision, report.requested) == (
+        "onnxruntime",
+        "fp32",
+        "auto",
+    )
+    assert "openvino is not installed" in report.fallback
+    assert report.fallback.endswith("running onnxruntime fp32")
+    assert f"engine: {report.fallback}" in capsys.readouterr().err
+    assert not isinstance(session, ParityCheckedSession)
+
+
+def test_auto_falls_back_when_openvino_cannot_compile_the_file(tmp_path, monkeypatch, capsys):
+    def refuse(path, *args, **kwargs):
+        raise ValueError(f"{path} does not compile in OpenVINO: unsupported op")
+
+    monkeypatch.setattr(engines, "openvino_installed", lambda: True)
+    monkeypatch.setattr(engines, "cpu_flags", lambda: AMX)
+    monkeypatch.setattr(engines, "OpenVinoSession", refuse)
+    path = write_segmenter(tmp_path / "seg.onnx")
+    _, report = engines.open_engine(path, engine="auto")
+    assert report.engine == "onnxruntime" and "openvino fp32 did not open" in report.fallback
+    assert "unsupported op" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="does not compile in OpenVINO"):
+        engines.open_engine(path, engine="openvino", precision="fp32")  # explicit: no fallback
+
+
+def _store_pairs(path, rng, size=41):
+    """Attach onnxruntime's outputs on two frame pairs to the file, as export.py does."""
+    import onnx
+
+    from deepfusenet.runtime import parity_pairs
+    from deepfusenet.runtime.onnx_metadata import load_session
+
+    reference = load_session(path)
+    feeds = tuple(
+        {n: rng.integers(0, 256, (1, size, size + 6, 3)).astype(np.float32) for n in ("visual", "thermal")}
+        for _ in range(2)
+    )  # fmt: skip
+    outputs = tuple(reference.run(None, f)[0] for f in feeds)
+    pairs = parity_pairs.StoredPairs(feeds, outputs, "2 test frames")
+    model = onnx.load(str(path))
+    parity_pairs.attach_pairs(model, pairs)
+    onnx.save(model, str(path))
+    return pairs
+
+
+def test_a_miss_on_the_stored_pairs_refuses_before_any_frame(tmp_path):
+    path = write_segmenter(tmp_path / "seg.onnx")
+    pairs = _store_pairs(path, np.random.default_rng(3))
+    report = EngineReport("openvino", "bf16", 0.1, "requested", requested="openvino")
+    session = ParityCheckedSession(_Wrong(path), path, report, fall_back=False)
+    with pytest.raises(
+        ValueError, match=r"openvino --engine-precision bf16 misses.*stored pairs \(2 test frames\)"
+    ):
+        session.check_stored(pairs)
+
+
+def test_auto_falls_back_on_a_stored_pair_miss_and_runs_onnxruntime(tmp_path, capsys):
+    path = write_segmenter(tmp_path / "seg.onnx")
+    pairs = _store_pairs(path, np.random.default_rng(3))
+    report = EngineReport("openvino", "fp32", 0.1, "auto: test", requested="auto")
+    session = ParityCheckedSession(_Wrong(path), path, report, fall_back=True)
+    session.check_stored(pairs)
+    assert session.checked and report.engine == "onnxruntime"
+    assert "openvino fp32 refused" in report.fallback and "stored pairs" in report.parity
+    assert "falling back to onnxruntime fp32" in capsys.readouterr().err
+    (output,) = session.run(None, pairs.feeds[0])
+    np.testing.assert_allclose(output, pairs.outputs[0], atol=1e-6)
+
+
+def test_openvino_is_checked_on_the_stored_pairs_when_it_opens(tmp_path):
+    pytest.importorskip("openvino")
+    path = write_segmenter(tmp_path / "seg.onnx")
+    _store_pairs(path, np.random.default_rng(4))
+    session, report = engines.open_engine(
+        path, engine="openvino", precision="fp32", cache_dir=tmp_path / "cache"
+    )
+    assert session.checked and report.fallback is None
+    assert "stored pairs (2 test frames)" in report.parity
+    assert "pixel agreement 100.00%" in report.parity and "(bar 99.5%)" in report.parity
+
+
+def test_the_runtime_constructors_take_the_engine_keywords(tmp_path, frames):
+    pytest.importorskip("openvino")
+    from deepfusenet.runtime.dense_inference import DenseRuntime
+
+    visual, thermal = frames
+    dense = write_segmenter(tmp_path / "seg.onnx")
+    windows = write_colour_model(tmp_path / "cls.onnx")
+    cache = {"cache_dir": tmp_path / "cache"}
+    for runtime_class, path in (
+        (DenseRuntime, dense),
+        (vegetation_runtime.VegetationRuntime, windows),
+    ):
+        default = runtime_class(path)
+        assert (default.engine.engine, default.engine.engine_precision) == ("onnxruntime", "fp32")
+        chosen = runtime_class(path, engine="openvino", engine_precision="fp32", **cache)
+        assert (chosen.engine.engine, chosen.engine.requested) == ("openvino", "openvino")
+        np.testing.assert_allclose(
+            chosen.probability_map(visual, thermal), default.probability_map(visual, thermal),
+            atol=1e-5,
+        )  # fmt: skip
+        assert chosen.engine.parity is not None
+        with pytest.raises(ValueError, match="already opened session was given together"):
+            runtime_class(path, session=default.session, engine="openvino")
