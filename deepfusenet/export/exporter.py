@@ -10,14 +10,16 @@ Max and mean absolute difference and top-1 agreement are printed; all outputs ar
 files and renamed into place only when every check passed, so a refused export keeps nothing.
 The ONNX files carry their metadata (:mod:`deepfusenet.runtime.onnx_metadata`, built from the
 run by :func:`deepfusenet.export.run_metadata.info_from_run`), which the runtime
-(``python -m deepfusenet.runtime``) reads.
+(``python -m deepfusenet.runtime``) reads, and a few of the verified pairs with the float32
+file's outputs on them (:func:`store_parity_pairs`, :mod:`deepfusenet.runtime.parity_pairs`),
+against which the runtime checks another engine or precision (the int8 copy carries the same).
 """
 
 from __future__ import annotations
 
 import os
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -26,7 +28,7 @@ import onnx
 
 from deepfusenet.export import onnx_export, quantize
 from deepfusenet.export.run_metadata import info_from_run
-from deepfusenet.runtime import onnx_metadata
+from deepfusenet.runtime import onnx_metadata, parity_pairs
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RUN_FILE, RunInfo
 
@@ -264,7 +266,36 @@ def export_onnx_fp32(
             f"fp32 export differs from Keras by {agreement.max_abs_diff:.3g} > tolerance "
             f"{options.tolerance:g}; nothing kept"
         )
+    chosen = spread(range(len(onnx_probs)), parity_pairs.CLASSIFIER_PAIRS)
+    feeds = {name: array[chosen] for name, array in samples.feeds.items()}
+    source = f"{len(chosen)} of the {samples.source}"
+    store_parity_pairs(proto, temp, [feeds], [onnx_probs[chosen]], source)
     return Staged(temp, out, line)
+
+
+def store_parity_pairs(
+    proto: onnx.ModelProto,
+    temp: Path,
+    feeds: Sequence[dict[str, np.ndarray]],
+    outputs: Sequence[np.ndarray],
+    source: str,
+    log: Callable[[str], None] = print,
+) -> None:
+    """Store verified pairs and the float32 file's onnxruntime outputs on them inside the staged
+    file (:mod:`deepfusenet.runtime.parity_pairs`): the runtime checks another engine against them.
+
+    Parameters
+    ----------
+    proto, temp : the staged float32 model and its temp file (rewritten)
+    feeds : one ``{input name: (B, H, W, 3) float32}`` per call
+    outputs : the staged file's onnxruntime output on each of ``feeds``
+    source : what the pairs are, for the runtime's parity line
+    log : where the one line saying so goes
+    """
+    pairs = parity_pairs.StoredPairs(tuple(feeds), tuple(outputs), source)
+    parity_pairs.attach_pairs(proto, pairs)
+    onnx.save(proto, str(temp))
+    log(f"  stored {source} and their fp32 outputs in the file (runtime engine parity)")
 
 
 def _reduced_copy_check(

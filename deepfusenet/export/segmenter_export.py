@@ -10,6 +10,8 @@ What :func:`deepfusenet.export.exporter.run_export` runs for model kind ``segmen
    threshold chosen on validation, the missing-stream fill pixel, the modality dropout of training;
 3. parity: the float32 file against Keras on FULL frames (the run's test scenes, or generated
    frames of two sizes when the run's scenes are not at hand), max |diff| <= ``--tolerance``;
+   two of those frames and the float32 file's outputs on them are stored in the file, for the
+   runtime's engine parity check (:func:`deepfusenet.export.exporter.store_parity_pairs`);
 4. ``--quantize int8``: static QDQ calibrated on random training crops of the run's scenes, kept
    only when :func:`int8_decision` accepts it on the test scenes: >= 99.5 % of the test pixels
    keep their label (probability > threshold) and the pooled IoU against the masks drops by at
@@ -33,7 +35,7 @@ from keras import layers
 
 from deepfusenet.export import exporter, onnx_export, quantize
 from deepfusenet.export.run_metadata import segmenter_info_from_run
-from deepfusenet.runtime import onnx_metadata
+from deepfusenet.runtime import onnx_metadata, parity_pairs
 from deepfusenet.runtime.dense_inference import vegetation_of
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RunInfo
@@ -400,6 +402,11 @@ def export_segmenter(
                 f"fp32 segmenter export differs from Keras by {diff:.3g} > tolerance "
                 f"{options.tolerance:g} on full frames; nothing kept"
             )
+        chosen = exporter.spread(samples.frames, parity_pairs.SEGMENTER_FRAMES)
+        session = quantize.load_session(fp32_temp)
+        outputs = [session.run([info.output], frame)[0] for frame in chosen]
+        source = f"{len(chosen)} of the {samples.source}"
+        exporter.store_parity_pairs(proto, fp32_temp, chosen, outputs, source, log)
         if options.quantize == "int8":
             staged.append(_export_int8(fp32_temp, fp32, info, samples, options, log))
     except BaseException:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import onnx
@@ -205,3 +207,27 @@ def test_pair_feeds_read_frames_as_the_runtime_does(tmp_path):
     assert stretched.min() == 0.0 and stretched.max() == 255.0
     expected = cv2.resize(stretched, (SIZE, SIZE), interpolation=cv2.INTER_AREA)
     np.testing.assert_allclose(thermal[..., 1], expected, rtol=1e-6)
+
+
+def test_the_int8_qdq_copy_runs_in_int8_on_openvino_and_agrees_with_onnxruntime_int8(
+    tmp_path, fp32_path
+):
+    pytest.importorskip("openvino")
+    from deepfusenet.runtime import engines
+
+    out = tmp_path / "int8.onnx"
+    quantize_int8(fp32_path, out, structured_feeds(16, seed=1))
+    proto = onnx.load(str(out))
+    write_metadata(proto, replace(read_metadata(proto), precision="int8-qdq"))  # as export.py
+    onnx.save(proto, str(out))
+    reference, ort_report = engines.open_engine(out)
+    openvino, report = engines.open_engine(
+        out, engine="openvino", precision="fp32", cache_dir=tmp_path / "cache"
+    )
+    assert (ort_report.engine_precision, report.engine_precision) == ("int8", "int8")
+    test = structured_feeds(64, seed=2)
+    expected = run_session(load_session(out), test)
+    (candidate,) = openvino.run(None, test)[:1]  # the first run is checked (no stored pairs)
+    assert "vs onnxruntime int8 on the first input" in report.parity and report.fallback is None
+    result = compare_probabilities(expected, candidate)
+    assert result.top1_agreement >= 0.95, result.describe()

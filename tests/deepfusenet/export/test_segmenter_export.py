@@ -67,6 +67,29 @@ def test_export_has_dynamic_frames_parity_at_two_sizes_and_metadata(
     assert info.missing_stream_pixel == pytest.approx((123.68, 116.779, 103.939))
 
 
+def test_export_stores_two_frames_and_their_fp32_outputs_for_the_runtimes_engine_check(
+    tiny_segmenter, tmp_path, capsys
+):
+    import onnxruntime
+
+    from deepfusenet.runtime import engines, parity_pairs
+
+    _run_json(tiny_segmenter.parent, segment_threshold=0.35)
+    out = tmp_path / "segmenter.onnx"
+    exporter.run_export(ExportOptions(model=tiny_segmenter, out=out))
+    assert "stored 2 of the generated frames" in capsys.readouterr().out
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    pairs = parity_pairs.stored_pairs(session.get_modelmeta().custom_metadata_map)
+    assert [f["visual"].shape for f in pairs.feeds] == [(1, 61, 83, 3), (1, 75, 130, 3)]
+    for feeds, expected in zip(pairs.feeds, pairs.outputs, strict=True):
+        np.testing.assert_allclose(session.run(None, feeds)[0], expected, atol=1e-6)
+    assert read_metadata(out).threshold == pytest.approx(0.35)  # the metadata is untouched
+    if engines.openvino_installed():
+        report = engines.open_engine(out, engine="openvino", precision="fp32",
+                                     cache_dir=tmp_path / "cache")[1]  # fmt: skip
+        assert "stored pairs (2 of the generated frames" in report.parity
+
+
 def test_export_refuses_a_run_without_a_threshold(tiny_segmenter, tmp_path, monkeypatch):
     _run_json(tiny_segmenter.parent)
     out = tmp_path / "segmenter.onnx"
