@@ -1,18 +1,32 @@
 """Every runtime engine x precision on the same model and frames: frames/s and agreement with onnxruntime fp32.
 
-    python tests/bench/bench_engines.py [--model PATH.onnx | --classifier-size 224] [--height 240 --width 320]
-        [--rounds 3 --repeats 3 --batch 8 --work runs/bench_engines]
+    python tests/bench/bench_engines.py [--model PATH.onnx | --classifier-size 224] [--int8 PATH.int8.onnx | --quantize-here]
+        [--scenes DIR --names a,b | --height 240 --width 320] [--rounds 3 --repeats 3 --batch 8]
+        [--work runs/bench_engines]
 
-Without ``--model`` a dense segmenter is built (random weights, VGG16 blocks 1-3:
-``build_segmenter(weights="none", encoder_blocks=3)``) and exported with
-:func:`deepfusenet.export.segmenter_export.segmenter_to_onnx`; with ``--classifier-size S`` a
-random-weight two-stream VGG16 window classifier at S (``bench_segmenter_runtime.window_classifier``). A model with static input sides (a
-window classifier) is fed ``--batch`` windows of its size; a dense one ``--batch`` 1 frame of
-``--height`` x ``--width``. Frames are smooth random pixels from a fixed seed. Rounds alternate the
-engines (onnxruntime fp32, then OpenVINO fp32 and bf16 where installed); each round times
-``--repeats`` calls after one warm-up call. Agreement is :func:`deepfusenet.runtime.engines.agreement`
-(top-1 for a classifier, pixel > 0.5 for a segmenter), with max |diff|. Random weights put many
-pixels near 0.5, the hardest case for pixel agreement. Not collected by pytest (opt-in benchmark).
+Models: ``--model``, else a dense segmenter built here (random weights, VGG16 blocks 1-3:
+``build_segmenter(weights="none", encoder_blocks=3)``, exported with
+:func:`deepfusenet.export.segmenter_export.segmenter_to_onnx`), or with ``--classifier-size S`` a
+random-weight two-stream VGG16 window classifier at S (``bench_segmenter_runtime.window_classifier``).
+The int8 QDQ copy is ``--int8``, else ``<model>.int8.onnx`` beside it when present, else (a model
+built here, or ``--quantize-here``) made there with :func:`deepfusenet.export.quantize.quantize_int8`
+calibrated on the bench's frames (for a random-weight model a speed figure, not an accuracy one;
+a trained model's int8 comes from ``export.py --quantize int8``).
+
+Frames, in this order of preference: ``--scenes DIR`` (a scene folder, ``visual/ ir/ masks/``;
+``--names`` picks scenes, e.g. the run's test split), one call per frame pair at full size, and
+the pooled IoU of each engine's mask (probability > the model's threshold) against the masks; the
+pairs the export stored in the file (:mod:`deepfusenet.runtime.parity_pairs`); smooth random
+pixels from a fixed seed (a window classifier gets ``--batch`` windows of its size per call, a
+segmenter one ``--height`` x ``--width`` frame).
+
+Engines: onnxruntime fp32 and int8, and where OpenVINO is installed OpenVINO fp32, bf16 and int8
+(the QDQ file, f32 hint: OpenVINO runs the quantised ops in int8). Rounds alternate the engines;
+each round times ``--repeats`` passes over all frames after one warm-up pass; the median round
+gives frames/s. Agreement is :func:`deepfusenet.runtime.engines.agreement` against onnxruntime
+fp32 on the same frames (top-1 for a classifier, pixels on the same side of the operating
+threshold for a segmenter), with max |diff|; the ratios are against onnxruntime fp32 and
+onnxruntime int8 of the same run. Not collected by pytest (opt-in benchmark).
 """
 
 from __future__ import annotations
@@ -29,7 +43,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from deepfusenet.runtime import engines  # noqa: E402
+from deepfusenet.runtime import engines, parity_pairs  # noqa: E402
+from deepfusenet.runtime.onnx_metadata import ModelInfo  # noqa: E402
+
+Feeds = dict[str, np.ndarray]
 
 
 def build_dense_model(path: Path) -> Path:
@@ -57,11 +74,11 @@ def smooth_frames(shape: tuple[int, ...], seed: int = 0) -> np.ndarray:
     ).clip(0, 255)
 
 
-def feeds_for(session, args) -> dict[str, np.ndarray]:
-    """Inputs of the model's graph: its static window side where it has one, else the frame size."""
+def random_calls(model: Path, args) -> list[Feeds]:
+    """One call's inputs: the model's static window side where it has one, else the frame size."""
     import onnx
 
-    proto = onnx.load(str(args.model), load_external_data=False)
+    proto = onnx.load(str(model), load_external_data=False)
     feeds = {}
     for index, value in enumerate(proto.graph.input):
         dims = [
@@ -73,7 +90,110 @@ def feeds_for(session, args) -> dict[str, np.ndarray]:
         else:
             shape = (1, args.height, args.width, 3)
         feeds[value.name] = smooth_frames(shape, seed=index)
-    return feeds
+    return [feeds]
+
+
+def scene_calls(root: Path, names: str | None) -> tuple[list[Feeds], list[np.ndarray], str]:
+    """One call per scene of ``root`` (``names``: comma-separated scene names), and its masks."""
+    from preprocessing.scene_io import discover_scenes, load_scene
+
+    scenes = discover_scenes(root)
+    if names:
+        wanted = names.split(",")
+        scenes = [scene for scene in scenes if scene.name in wanted]
+        missing = sorted(set(wanted) - {scene.name for scene in scenes})
+        if missing:
+            raise SystemExit(f"--names: {missing} are not scenes of {root}")
+    calls, masks = [], []
+    for scene in scenes:
+        loaded = load_scene(scene)
+        thermal = np.repeat(loaded.ir[..., None], 3, axis=2)
+        calls.append(
+            {
+                "visual": loaded.visual[None].astype(np.float32),
+                "thermal": thermal[None].astype(np.float32),
+            }
+        )
+        masks.append(loaded.mask)
+    size = "x".join(str(s) for s in calls[0]["visual"].shape[1:3])
+    return calls, masks, f"{len(calls)} scenes of {root} ({size})"
+
+
+def run_all(session, calls: list[Feeds]) -> list[np.ndarray]:
+    return [session.run(None, feeds)[0] for feeds in calls]
+
+
+def pooled_agreement(
+    reference: list[np.ndarray], outputs: list[np.ndarray], threshold: float
+) -> tuple[float, str]:
+    """:func:`engines.agreement` over all calls, weighted by their decisions."""
+    agreeing = compared = 0.0
+    kind = "top-1"
+    for expected, got in zip(reference, outputs, strict=True):
+        share, kind = engines.agreement(expected, got, threshold)
+        count = engines.decision_count(expected)
+        agreeing, compared = agreeing + share * count, compared + count
+    return agreeing / compared, kind
+
+
+def pooled_iou(outputs: list[np.ndarray], masks: list[np.ndarray], info: ModelInfo, threshold):
+    from deepfusenet.runtime.dense_inference import vegetation_of
+    from preprocessing.metrics import pooled_metrics
+
+    predictions = [vegetation_of(output, info) > threshold for output in outputs]
+    return pooled_metrics(predictions, [mask.astype(bool) for mask in masks])["iou"]
+
+
+def open_timed(engine: str, label: str, path: Path, args) -> tuple[object, float]:
+    """The bare engine session (no parity wrapper: the bench times the engine) and its start-up s."""
+    from deepfusenet.runtime.onnx_metadata import load_session
+
+    started = time.perf_counter()
+    if engine == "onnxruntime":
+        session = load_session(path)
+    else:
+        hint = "fp32" if label == "int8" else label  # a QDQ file runs int8 under the f32 hint
+        session = engines.OpenVinoSession(path, hint, cache_dir=args.work / "ov_cache")
+    return session, time.perf_counter() - started
+
+
+def stored_check(session, path: Path, label: str, stored) -> str:
+    """The verdict line of the runtime's open-time check on the file's stored pairs."""
+    report = engines.EngineReport("openvino", label, 0.0, "bench", requested="openvino")
+    checked = engines.ParityCheckedSession(session, path, report, fall_back=False)
+    try:
+        checked.check_stored(stored)
+    except ValueError:
+        return f"REFUSED: {report.parity}"
+    return report.parity
+
+
+def int8_model(model: Path, args, calls: list[Feeds], make: bool) -> Path | None:
+    """The int8 QDQ copy: ``--int8``, ``<model>.int8.onnx``, or (``make``) made there now."""
+    if args.int8 is not None:
+        return args.int8
+    beside = model.with_suffix(".int8.onnx")
+    if beside.is_file():
+        return beside
+    if not make:
+        print(
+            f"no int8 copy ({beside} absent; export with --quantize int8, --int8 or --quantize-here)"
+        )
+        return None
+    import onnx
+
+    from deepfusenet.export.quantize import quantize_int8
+
+    calibration = {name: np.concatenate([c[name] for c in calls]) for name in calls[0]}
+    started = time.perf_counter()
+    quantize_int8(model, beside, calibration)
+    proto = onnx.load(str(beside))
+    for entry in proto.metadata_props:
+        if entry.key == "deepfusenet.precision":
+            entry.value = "int8-qdq"
+    onnx.save(proto, str(beside))
+    print(f"quantised {beside} (random calibration) in {time.perf_counter() - started:.1f} s")
+    return beside
 
 
 def main(argv=None) -> int:
@@ -82,6 +202,12 @@ def main(argv=None) -> int:
         "--model", type=Path, help=".onnx file (default: build a 3-block segmenter)"
     )
     parser.add_argument("--classifier-size", type=int, help="build a window classifier at this S")
+    parser.add_argument("--int8", type=Path, help="its int8 QDQ copy (default <model>.int8.onnx)")
+    parser.add_argument(
+        "--quantize-here", action="store_true", help="no int8 copy: make one on the bench frames"
+    )
+    parser.add_argument("--scenes", type=Path, help="scene folder (visual/ ir/ masks/) to feed")
+    parser.add_argument("--names", help="comma-separated scene names of --scenes (default all)")
     parser.add_argument("--height", type=int, default=240)
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--batch", type=int, default=8, help="windows per call for a classifier")
@@ -89,6 +215,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--work", type=Path, default=Path("runs/bench_engines"))
     args = parser.parse_args(argv)
+    built_here = args.model is None
     if args.model is None and args.classifier_size:
         from bench_segmenter_runtime import window_classifier
 
@@ -101,52 +228,69 @@ def main(argv=None) -> int:
     flags = engines.cpu_flags()
     units = sorted(set(engines.MATRIX_UNIT_FLAGS) & flags) or ["none"]
     print(f"model {args.model}; CPU matrix units: {', '.join(units)}; {os.cpu_count()} cores")
-    candidates = [("onnxruntime", "fp32")]
+    reference_session, _ = engines.open_engine(args.model)
+    props = reference_session.get_modelmeta().custom_metadata_map
+    threshold = engines.operating_threshold(props)
+    masks = None
+    stored = parity_pairs.stored_pairs(props, source=str(args.model))
+    if args.scenes is not None:
+        calls, masks, frames = scene_calls(args.scenes, args.names)
+        info = ModelInfo.from_props(props, source=str(args.model))  # the IoU reads its output
+    elif stored is not None:
+        calls, frames = list(stored.feeds), f"the pairs stored in the file ({stored.source})"
+    else:
+        calls, frames = random_calls(args.model, args), "smooth random pixels"
+    int8 = int8_model(args.model, args, calls, built_here or args.quantize_here)
+    candidates = [("onnxruntime", "fp32", args.model)]
+    if int8 is not None:
+        candidates.append(("onnxruntime", "int8", int8))
     if engines.openvino_installed():
-        candidates += [("openvino", "fp32"), ("openvino", "bf16")]
+        candidates += [("openvino", "fp32", args.model), ("openvino", "bf16", args.model)]
+        if int8 is not None:
+            candidates.append(("openvino", "int8", int8))
     else:
         print("openvino not installed: onnxruntime only (pip install '.[openvino]')")
     sessions, startups = {}, {}
-    for engine, precision in candidates:
-        session, report = engines.open_engine(
-            args.model, engine=engine, precision=precision, cache_dir=args.work / "ov_cache"
-        )
-        inner = getattr(session, "active", session)  # time the engine itself, not the parity check
-        sessions[engine, precision], startups[engine, precision] = inner, report.startup_s
-    feeds = feeds_for(sessions["onnxruntime", "fp32"], args)
-    frames_per_call = next(iter(feeds.values())).shape[0]
+    for engine, label, path in candidates:
+        sessions[engine, label], startups[engine, label] = open_timed(engine, label, path, args)
+        if engine == "openvino" and stored is not None:
+            print(
+                f"  the runtime's open-time check: {stored_check(sessions[engine, label], path, label, stored)}"
+            )
+    frames_per_pass = sum(next(iter(c.values())).shape[0] for c in calls)
     outputs, seconds = {}, {key: [] for key in sessions}
     for _ in range(args.rounds):
         for key, session in sessions.items():
-            outputs[key] = session.run(None, feeds)[0]
+            outputs[key] = run_all(session, calls)
             started = time.perf_counter()
             for _ in range(args.repeats):
-                session.run(None, feeds)
+                run_all(session, calls)
             seconds[key].append((time.perf_counter() - started) / args.repeats)
     reference = outputs["onnxruntime", "fp32"]
-    shape = "x".join(str(s) for s in next(iter(feeds.values())).shape)
-    print(f"inputs {shape} per call; {args.rounds} rounds x {args.repeats} calls, alternated")
+    shape = "x".join(str(s) for s in next(iter(calls[0].values())).shape)
     print(
-        f"{'engine':<12} {'precision':<9} {'start-up s':>10} {'frames/s':>9} {'agreement':>16} {'max |diff|':>10}"
+        f"frames: {frames}; {len(calls)} call(s) per pass, first {shape}; {args.rounds} rounds x "
+        f"{args.repeats} passes, engines alternated; threshold {threshold:g}"
     )
-    base = None
+    header = f"{'engine':<12} {'precision':<9} {'start-up s':>10} {'frames/s':>9} {'agreement':>18} {'max |diff|':>10}"
+    print(header + ("  pooled IoU" if masks else "") + "  vs ort fp32 / ort int8")
+    rates = {key: frames_per_pass / float(np.median(seconds[key])) for key in sessions}
     for key in sessions:
-        rate = frames_per_call / float(np.median(seconds[key]))
-        base = base or rate
-        share, kind = engines.agreement(reference, outputs[key])
+        share, kind = pooled_agreement(reference, outputs[key], threshold)
         passed = "ok" if share >= engines.min_agreement(kind) else "MISS"
-        diff = float(np.abs(reference - outputs[key]).max())
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(reference, outputs[key], strict=True))
+        iou = f"  {pooled_iou(outputs[key], masks, info, threshold):10.4f}" if masks else ""
+        int8_ratio = rates.get(("onnxruntime", "int8"))
+        ratios = f"{rates[key] / rates['onnxruntime', 'fp32']:.2f}x"
+        ratios += f" / {rates[key] / int8_ratio:.2f}x" if int8_ratio else ""
         print(
-            f"{key[0]:<12} {key[1]:<9} {startups[key]:>10.2f} {rate:>9.2f} "
-            f"{kind} {share:>7.2%} {passed:<4} {diff:>10.3g}  ({rate / base:.2f}x)"
+            f"{key[0]:<12} {key[1]:<9} {startups[key]:>10.2f} {rates[key]:>9.2f} "
+            f"{kind:>6} {share:>7.3%} {passed:<4} {diff:>10.3g}{iou}  {ratios}"
         )
-    for engine, precision in candidates[1:]:
-        report = engines.open_engine(
-            args.model, engine=engine, precision=precision, cache_dir=args.work / "ov_cache"
-        )[1]
-        print(
-            f"{engine} {precision} start-up again, from its compiled-model cache: {report.startup_s:.2f} s"
-        )
+    for engine, label, path in candidates:
+        if engine == "openvino":
+            again = open_timed(engine, label, path, args)[1]
+            print(f"{engine} {label} start-up again, from its compiled-model cache: {again:.2f} s")
     return 0
 
 
