@@ -158,13 +158,13 @@ def open_timed(engine: str, label: str, path: Path, args) -> tuple[object, float
 
 
 def stored_check(session, path: Path, label: str, stored) -> str:
-    """The verdict line of the runtime's open-time check on the file's stored pairs."""
+    """Run the runtime's open-time check on the file's stored pairs; its verdict line."""
     report = engines.EngineReport("openvino", label, 0.0, "bench", requested="openvino")
     checked = engines.ParityCheckedSession(session, path, report, fall_back=False)
     try:
         checked.check_stored(stored)
     except ValueError:
-        return f"REFUSED: {report.parity}"
+        print(f"engine parity REFUSED (the runtime would refuse it): {report.parity}")
     return report.parity
 
 
@@ -253,10 +253,8 @@ def main(argv=None) -> int:
     sessions, startups = {}, {}
     for engine, label, path in candidates:
         sessions[engine, label], startups[engine, label] = open_timed(engine, label, path, args)
-        if engine == "openvino" and stored is not None:
-            print(
-                f"  the runtime's open-time check: {stored_check(sessions[engine, label], path, label, stored)}"
-            )
+        if engine == "openvino" and stored is not None:  # engines prints the line it passes
+            stored_check(sessions[engine, label], path, label, stored)
     frames_per_pass = sum(next(iter(c.values())).shape[0] for c in calls)
     outputs, seconds = {}, {key: [] for key in sessions}
     for _ in range(args.rounds):
