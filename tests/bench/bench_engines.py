@@ -1,7 +1,7 @@
 """Every runtime engine x precision on the same model and frames: frames/s and agreement with onnxruntime fp32.
 
     python tests/bench/bench_engines.py [--model PATH.onnx | --classifier-size 224] [--int8 PATH.int8.onnx | --quantize-here]
-        [--scenes DIR --names a,b | --height 240 --width 320] [--rounds 3 --repeats 3 --batch 8]
+        [--scenes DIR --names a,b | --pairs DATA | --height 240 --width 320] [--rounds 3 --repeats 3 --batch 8]
         [--work runs/bench_engines]
 
 Models: ``--model``, else a dense segmenter built here (random weights, VGG16 blocks 1-3:
@@ -15,8 +15,9 @@ a trained model's int8 comes from ``export.py --quantize int8``).
 
 Frames, in this order of preference: ``--scenes DIR`` (a scene folder, ``visual/ ir/ masks/``;
 ``--names`` picks scenes, e.g. the run's test split), one call per frame pair at full size, and
-the pooled IoU of each engine's mask (probability > the model's threshold) against the masks; the
-pairs the export stored in the file (:mod:`deepfusenet.runtime.parity_pairs`); smooth random
+the pooled IoU of each engine's mask (probability > the model's threshold) against the masks;
+``--pairs DATA`` (a window classifier: the test split of a plants18-layout dataset, read as the
+export reads it, ``--batch`` pairs a call); the pairs the export stored in the file (:mod:`deepfusenet.runtime.parity_pairs`); smooth random
 pixels from a fixed seed (a window classifier gets ``--batch`` windows of its size per call, a
 segmenter one ``--height`` x ``--width`` frame).
 
@@ -119,6 +120,19 @@ def scene_calls(root: Path, names: str | None) -> tuple[list[Feeds], list[np.nda
     return calls, masks, f"{len(calls)} scenes of {root} ({size})"
 
 
+def dataset_calls(root: Path, model_props: dict, batch: int) -> tuple[list[Feeds], str]:
+    """The test split of a plants18-layout dataset as the export reads it, ``batch`` pairs a call."""
+    from deepfusenet.data.dataset import discover
+    from deepfusenet.export.quantize import batches, pair_feeds
+
+    info = ModelInfo.from_props(model_props)
+    test = discover(root).splits.get("test", [])
+    if not test:
+        raise SystemExit(f"--pairs {root} has no test split")
+    feeds, _ = pair_feeds(test, info.image_size, info.inputs)
+    return batches(feeds, batch), f"the {len(test)} test pairs of {root}, {batch} a call"
+
+
 def run_all(session, calls: list[Feeds]) -> list[np.ndarray]:
     return [session.run(None, feeds)[0] for feeds in calls]
 
@@ -207,6 +221,7 @@ def main(argv=None) -> int:
         "--quantize-here", action="store_true", help="no int8 copy: make one on the bench frames"
     )
     parser.add_argument("--scenes", type=Path, help="scene folder (visual/ ir/ masks/) to feed")
+    parser.add_argument("--pairs", type=Path, help="window classifier: a dataset's test pairs")
     parser.add_argument("--names", help="comma-separated scene names of --scenes (default all)")
     parser.add_argument("--height", type=int, default=240)
     parser.add_argument("--width", type=int, default=320)
@@ -236,6 +251,8 @@ def main(argv=None) -> int:
     if args.scenes is not None:
         calls, masks, frames = scene_calls(args.scenes, args.names)
         info = ModelInfo.from_props(props, source=str(args.model))  # the IoU reads its output
+    elif args.pairs is not None:
+        calls, frames = dataset_calls(args.pairs, props, args.batch)
     elif stored is not None:
         calls, frames = list(stored.feeds), f"the pairs stored in the file ({stored.source})"
     else:
