@@ -289,3 +289,16 @@ def test_the_runtime_constructors_take_the_engine_keywords(tmp_path, frames):
         assert chosen.engine.parity is not None
         with pytest.raises(ValueError, match="already opened session was given together"):
             runtime_class(path, session=default.session, engine="openvino")
+
+
+def test_the_cli_records_autos_fallback_in_timing_json(tmp_path, frames, monkeypatch, capsys):
+    monkeypatch.setattr(engines, "openvino_installed", lambda: False)
+    path = write_segmenter(tmp_path / "seg.onnx")
+    assert vegetation_runtime.main(
+        ["--model", str(path), "--visual", str(tmp_path / "f.png"), "--thermal", str(tmp_path / "ir" / "f.png"),
+         "--out", str(tmp_path / "out"), "--engine", "auto"]
+    ) == 0  # fmt: skip
+    summary = json.loads((tmp_path / "out" / "timing.json").read_text())["summary"]
+    assert (summary["engine"], summary["engine_requested"]) == ("onnxruntime", "auto")
+    assert "openvino is not installed" in summary["engine_fallback"]
+    assert summary["engine_fallback"] in capsys.readouterr().err
