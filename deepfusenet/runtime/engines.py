@@ -56,8 +56,11 @@ class EngineReport:
     startup_s : seconds to load (and for OpenVINO compile, or read from its cache) the model
     reason : why this engine was chosen (``auto``'s reasoning, or "requested")
     requested : the ``--engine`` asked for
-    parity : the first-use parity check's result line, or None when none was needed (yet)
+    parity : the parity check's result line (on the stored pairs, or the first input), or None
+        when none was needed (yet)
     fallback : the line saying why ``auto`` runs onnxruntime (it was printed too), or None
+    parity_s : seconds the parity check took (the stored pairs' is part of a robot's start-up),
+        or None when none ran (yet)
     """
 
     engine: str
@@ -67,6 +70,7 @@ class EngineReport:
     requested: str = "onnxruntime"
     parity: str | None = None
     fallback: str | None = None
+    parity_s: float | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``timing.json`` summary keys (``docs/formats.md``)."""
@@ -78,6 +82,7 @@ class EngineReport:
             "engine_requested": values["requested"],
             "engine_reason": values["reason"],
             "engine_parity": values["parity"],
+            "engine_parity_s": values["parity_s"],
             "engine_fallback": values["fallback"],
         }
 
@@ -350,6 +355,7 @@ class ParityCheckedSession:
         ValueError
             The candidate misses the bar and may not fall back (names engine and precision).
         """
+        started = time.perf_counter()
         agreeing = compared = 0
         largest = 0.0
         kind = "top-1"
@@ -363,6 +369,7 @@ class ParityCheckedSession:
                 largest = max(largest, float(np.abs(reference - output).max()))
         share = agreeing / compared
         where = f"the {compared} {kind} decisions of the export's stored pairs ({pairs.source})"
+        self.report.parity_s = round(time.perf_counter() - started, 4)
         self._judge(share, kind, largest, f"vs onnxruntime fp32 on {where}")
 
     def run(self, output_names: list[str] | None, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
@@ -371,8 +378,10 @@ class ParityCheckedSession:
             return outputs
         from deepfusenet.runtime.onnx_metadata import load_session
 
+        started = time.perf_counter()
         reference_session = load_session(self.path, threads=self.threads)
         reference = reference_session.run(output_names, feeds)
+        self.report.parity_s = round(time.perf_counter() - started, 4)
         share, kind = agreement(reference[0], outputs[0], self.threshold)
         same_shape = np.shape(reference[0]) == np.shape(outputs[0])
         largest = float(np.abs(reference[0] - outputs[0]).max()) if same_shape else float("nan")
@@ -399,9 +408,13 @@ class ParityCheckedSession:
             print(f"engine parity: {line}", file=sys.stderr)
             return True
         if not self.fall_back:
+            precision = self.report.engine_precision
+            chosen = f"--engine {self.report.engine} --engine-precision {precision}"
+            if precision.startswith("int8"):
+                chosen = f"--engine {self.report.engine} on the int8 export {self.path}"
             raise ValueError(
-                f"--engine {self.report.engine} --engine-precision {self.report.engine_precision} "
-                f"misses its parity bar: {line}; use --engine-precision fp32 or --engine onnxruntime"
+                f"{chosen} misses its parity bar: {line}; use --engine-precision fp32, the fp32 "
+                "export or --engine onnxruntime"
             )
         from deepfusenet.runtime.onnx_metadata import load_session
 

@@ -239,6 +239,13 @@ def test_a_miss_on_the_stored_pairs_refuses_before_any_frame(tmp_path):
         ValueError, match=r"openvino --engine-precision bf16 misses.*stored pairs \(2 test frames\)"
     ):
         session.check_stored(pairs)
+    assert report.parity_s >= 0 and report.summary()["engine_parity_s"] == report.parity_s
+    report = EngineReport("openvino", "int8", 0.1, "requested", requested="openvino")
+    session = ParityCheckedSession(_Wrong(path), path, report, fall_back=False)
+    with pytest.raises(
+        ValueError, match=r"--engine openvino on the int8 export .*seg\.onnx misses"
+    ):
+        session.check_stored(pairs)
 
 
 def test_auto_falls_back_on_a_stored_pair_miss_and_runs_onnxruntime(tmp_path, capsys):
