@@ -1,0 +1,317 @@
+"""The linear-probe baseline of a run: logistic regression on pooled frozen conv-base features.
+
+Every trained stage should beat a linear classifier of the features it starts from (issue 14), so
+each run also fits one: the frozen conv base's features of each split (the bottleneck stage's
+cached features, :meth:`deepfusenet.training.trainer.Training.frozen_base_features`) are
+globally average-pooled, ``(N, H, W, C) -> (N, C)``, standardised with the training split's mean
+and standard deviation, and a multinomial logistic regression (scikit-learn, L2) is trained on
+the training split for each inverse regularisation strength ``C`` of :data:`C_GRID`. The ``C`` of
+highest validation accuracy is kept (ties: lower validation log-loss, then the smaller ``C``);
+the probe is trained on the training split only, as the stages are, and scored on the test split.
+
+Three probes: ``visual`` and ``thermal`` (one stream's pooled features) and ``concatenated``
+(both streams' pooled features side by side, the fusion stages' counterpart). Each reports test
+accuracy and the image-level vegetation TPR/FPR of :mod:`deepfusenet.training.evaluation` (an
+image is vegetation when its arg-max class is one of the run's vegetation classes).
+
+A run without a validation split cannot choose ``C``: then :data:`DEFAULT_C` is used and the
+result says so (``c_selection``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from deepfusenet.training.evaluation import confusion_matrix, metrics_from_confusion
+
+#: Inverse L2 regularisation strengths tried on the validation split.
+C_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+#: ``C`` used when there is no validation split to choose it on.
+DEFAULT_C = 1.0
+#: The probes of a two-stream run, in reporting order.
+PROBES = ("visual", "thermal", "concatenated")
+MAX_ITERATIONS = 2000
+#: metrics.json entries that are no window classifier (the probe itself, the dense segmenter)
+NOT_PROBED = ("linear_probe", "segmenter")
+FEATURES_NOTE = (
+    "global average pool of the frozen conv base's output (the bottleneck stage's features), "
+    "standardised on train; L2 logistic regression trained on train, C chosen on val"
+)
+
+
+def global_average_pool(features: np.ndarray) -> np.ndarray:
+    """Mean over the spatial axes: ``(N, H, W, C)`` (or ``(N, C)``, returned as is) -> ``(N, C)``.
+
+    Parameters
+    ----------
+    features : (N, ..., C) ndarray, channels last
+
+    Returns
+    -------
+    (N, C) float32 ndarray
+
+    Raises
+    ------
+    ValueError
+        ``features`` has fewer than 2 axes.
+
+    Examples
+    --------
+    >>> global_average_pool(np.arange(8.0).reshape(1, 2, 2, 2)).tolist()
+    [[3.0, 4.0]]
+    """
+    features = np.asarray(features, dtype=np.float32)
+    if features.ndim < 2:
+        raise ValueError(f"features of shape {features.shape}: expected (N, ..., C), channels last")
+    return features.reshape(len(features), -1, features.shape[-1]).mean(axis=1)
+
+
+def _validated(name: str, features: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, ...]:
+    features = np.asarray(features, dtype=np.float64)
+    labels = np.asarray(labels).ravel()
+    if features.ndim != 2 or len(features) != len(labels) or not len(labels):
+        raise ValueError(
+            f"linear probe {name}: features {features.shape} and labels {labels.shape} must be "
+            "(N, D) and (N,) with the same N > 0"
+        )
+    if not np.all(np.isfinite(features)):
+        raise ValueError(f"linear probe {name}: features hold NaN or infinite values")
+    return features, labels.astype(np.int64)
+
+
+def _standardiser(train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation of each training feature (1 where a feature is constant)."""
+    mean, std = train.mean(axis=0), train.std(axis=0)
+    return mean, np.where(std > 0, std, 1.0)
+
+
+def _fit(features: np.ndarray, labels: np.ndarray, c: float, seed: int):
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.linear_model import LogisticRegression
+
+    model = LogisticRegression(C=c, max_iter=MAX_ITERATIONS, random_state=seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        model.fit(features, labels)
+    converged = not any(issubclass(w.category, ConvergenceWarning) for w in caught)
+    return model, converged
+
+
+def _probabilities(model, features: np.ndarray, n_classes: int) -> np.ndarray:
+    """(N, n_classes) probabilities; classes absent from training get probability 0."""
+    probabilities = np.zeros((len(features), n_classes))
+    probabilities[:, model.classes_] = model.predict_proba(features)
+    return probabilities
+
+
+def _log_loss(probabilities: np.ndarray, labels: np.ndarray) -> float:
+    picked = probabilities[np.arange(len(labels)), labels]
+    return float(-np.mean(np.log(np.clip(picked, 1e-15, 1.0))))
+
+
+def fit_linear_probe(
+    train: tuple[np.ndarray, np.ndarray],
+    test: tuple[np.ndarray, np.ndarray],
+    classes: Sequence[str],
+    vegetation_classes: Sequence[str],
+    *,
+    val: tuple[np.ndarray, np.ndarray] | None = None,
+    c_grid: Sequence[float] = C_GRID,
+    seed: int = 0,
+) -> dict:
+    """Logistic regression on ``(features, labels)`` of train, ``C`` chosen on val, scored on test.
+
+    Parameters
+    ----------
+    train, test : ``(features (N, D), labels (N,))``, integer labels in ``0..K-1``
+    classes : the K class names in label order
+    vegetation_classes : the classes counted as vegetation in TPR/FPR
+    val : ``(features, labels)`` of the validation split, or None (then ``C`` = :data:`DEFAULT_C`)
+    c_grid : the ``C`` values tried (positive)
+    seed : ``random_state`` of the solver
+
+    Returns
+    -------
+    dict
+        ``accuracy``, ``vegetation_tpr``, ``vegetation_fpr`` (test), ``C`` (chosen),
+        ``c_selection``, ``val_accuracy`` (of the chosen ``C``, None without val),
+        ``val_accuracy_by_c``, ``converged``, ``n_features``, ``n_train``, ``confusion_matrix``
+        (rows = true class, columns = predicted, ``classes`` order).
+
+    Raises
+    ------
+    ValueError
+        Features and labels of different length, non-finite features, labels outside
+        ``0..K-1``, fewer than 2 classes in train, features of different width per split, an
+        empty or non-positive ``c_grid``.
+    """
+    k = len(classes)
+    x_train, y_train = _validated("train", *train)
+    x_test, y_test = _validated("test", *test)
+    splits = [("train", y_train), ("test", y_test)]
+    if val is not None:
+        x_val, y_val = _validated("val", *val)
+        splits.append(("val", y_val))
+    for name, labels in splits:
+        if labels.min() < 0 or labels.max() >= k:
+            raise ValueError(f"linear probe {name}: labels outside 0..{k - 1} ({k} classes)")
+    widths = {x.shape[1] for x in (x_train, x_test, *([x_val] if val is not None else []))}
+    if len(widths) != 1:
+        raise ValueError(f"linear probe: feature widths differ between splits {sorted(widths)}")
+    if len(np.unique(y_train)) < 2:
+        raise ValueError("linear probe: the training split holds fewer than 2 classes")
+    grid = [float(c) for c in c_grid]
+    if not grid or min(grid) <= 0:
+        raise ValueError(f"linear probe: c_grid {list(c_grid)} must hold positive values")
+
+    mean, std = _standardiser(x_train)
+    x_train, x_test = (x_train - mean) / std, (x_test - mean) / std
+    by_c: dict[str, float] = {}
+    if val is None:
+        chosen, selection = DEFAULT_C, "fixed (no validation split to choose C on)"
+        model, converged = _fit(x_train, y_train, chosen, seed)
+    else:
+        x_val = (x_val - mean) / std
+        best = None
+        for c in grid:
+            model, converged = _fit(x_train, y_train, c, seed)
+            probabilities = _probabilities(model, x_val, k)
+            accuracy = float(np.mean(probabilities.argmax(axis=1) == y_val))
+            by_c[repr(c)] = accuracy
+            # higher accuracy, then lower log-loss; strict > keeps the smaller C on a full tie
+            rank = (accuracy, -_log_loss(probabilities, y_val))
+            if best is None or rank > best[0]:
+                best = (rank, c, model, converged)
+        _, chosen, model, converged = best
+        selection = "highest validation accuracy (ties: lower validation log-loss, smaller C)"
+    predicted = _probabilities(model, x_test, k).argmax(axis=1)
+    confusion = confusion_matrix(y_test, predicted, k)
+    metrics = metrics_from_confusion(confusion, list(classes), list(vegetation_classes))
+    return {
+        "accuracy": metrics["accuracy"],
+        "vegetation_tpr": metrics["vegetation_tpr"],
+        "vegetation_fpr": metrics["vegetation_fpr"],
+        "C": chosen,
+        "c_selection": selection,
+        "val_accuracy": by_c.get(repr(chosen)),
+        "val_accuracy_by_c": by_c,
+        "converged": converged,
+        "n_features": int(x_train.shape[1]),
+        "n_train": int(len(y_train)),
+        "confusion_matrix": metrics["confusion_matrix"],
+    }
+
+
+def linear_probes(
+    features: Mapping[str, Mapping[str, np.ndarray]],
+    labels: Mapping[str, np.ndarray],
+    classes: Sequence[str],
+    vegetation_classes: Sequence[str],
+    *,
+    c_grid: Sequence[float] = C_GRID,
+    seed: int = 0,
+) -> dict:
+    """The ``visual``, ``thermal`` and ``concatenated`` probes of a two-stream run.
+
+    Parameters
+    ----------
+    features : ``{stream: {split: (N, ..., C) features}}`` for streams ``visual`` and
+        ``thermal`` and splits ``train``, ``test`` (and ``val``); pooled by
+        :func:`global_average_pool`
+    labels : ``{split: (N,) integer labels}``
+    classes, vegetation_classes, c_grid, seed : as :func:`fit_linear_probe`
+
+    Returns
+    -------
+    dict : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus ``features``
+    (what was pooled) and ``c_grid``; what ``metrics.json["linear_probe"]`` holds.
+
+    Raises
+    ------
+    ValueError
+        A stream or split missing (``train`` and ``test`` are required), or see
+        :func:`fit_linear_probe`.
+    """
+    missing = [s for s in ("visual", "thermal") if s not in features]
+    splits = [s for s in ("train", "val", "test") if s in labels]
+    if missing or not {"train", "test"} <= set(splits):
+        raise ValueError(
+            f"linear probes need visual and thermal features of train and test; missing streams "
+            f"{missing}, splits given {splits}"
+        )
+    pooled = {
+        stream: {split: global_average_pool(features[stream][split]) for split in splits}
+        for stream in ("visual", "thermal")
+    }
+    pooled["concatenated"] = {
+        split: np.concatenate([pooled["visual"][split], pooled["thermal"][split]], axis=1)
+        for split in splits
+    }
+    result = {}
+    for probe in PROBES:
+        data = {split: (pooled[probe][split], labels[split]) for split in splits}
+        result[probe] = fit_linear_probe(
+            data["train"],
+            data["test"],
+            classes,
+            vegetation_classes,
+            val=data.get("val"),
+            c_grid=c_grid,
+            seed=seed,
+        )
+    result["features"] = FEATURES_NOTE
+    result["c_grid"] = [float(c) for c in c_grid]
+    return result
+
+
+def probe_of_stage(name: str) -> str:
+    """The probe a trained model is compared with: its stream's, or ``concatenated`` for fusion.
+
+    Examples
+    --------
+    >>> probe_of_stage("finetune_thermal"), probe_of_stage("deepfusenet")
+    ('thermal', 'concatenated')
+    """
+    for stream in ("visual", "thermal"):
+        if name.endswith(f"_{stream}"):
+            return stream
+    return "concatenated"
+
+
+def probe_text(probes: Mapping[str, Mapping], probe: str) -> str:
+    """``linear probe visual 0.812 (TPR 0.900, FPR 0.100, C 0.01)`` for a console line."""
+    result = probes[probe]
+    return (
+        f"linear probe {probe} {result['accuracy']:.3f} (TPR {result['vegetation_tpr']:.3f}, "
+        f"FPR {result['vegetation_fpr']:.3f}, C {result['C']:g})"
+    )
+
+
+def summary_lines(metrics: Mapping[str, Mapping]) -> list[str]:
+    """Console lines: each classifier stage's test accuracy beside its linear probe's.
+
+    Parameters
+    ----------
+    metrics : a run's metrics (``metrics.json``), with ``linear_probe``
+
+    Returns
+    -------
+    list of str, one per probe and one per stage holding ``accuracy`` (empty without probes)
+    """
+    probes = metrics.get("linear_probe")
+    if not probes:
+        return []
+    lines = [f"  {probe_text(probes, probe)}" for probe in PROBES]
+    for name, stage in metrics.items():
+        if name in NOT_PROBED or not isinstance(stage, Mapping) or "accuracy" not in stage:
+            continue
+        probe = probe_of_stage(name)
+        margin = stage["accuracy"] - probes[probe]["accuracy"]
+        lines.append(
+            f"  {name}: test accuracy {stage['accuracy']:.3f} vs linear probe {probe} "
+            f"{probes[probe]['accuracy']:.3f} ({margin:+.3f})"
+        )
+    return lines
