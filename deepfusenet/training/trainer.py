@@ -15,6 +15,10 @@ folder, so a later stage can be run alone on a run that has the earlier ones):
    scenes), crop, modality dropout, precision and split go into ``run.json``. It needs none of
    the patch stages (``--stages segment`` runs alone).
 
+Before the patch stages, the run's baseline: a linear probe (logistic regression) on the pooled
+frozen conv-base features of each stream and of both (:mod:`deepfusenet.training.linear_probe`),
+in ``metrics.json["linear_probe"]`` and printed beside every stage's test accuracy.
+
 Every fit checkpoints after each epoch (:mod:`deepfusenet.training.checkpointing`); ``resume=True``
 skips finished stages and continues an unfinished one from its last finished epoch.
 """
@@ -80,6 +84,12 @@ from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
+from deepfusenet.training.linear_probe import (
+    linear_probes,
+    probe_of_stage,
+    probe_text,
+    summary_lines,
+)
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
 from deepfusenet.training.run_folder import RunFolder, read_json, write_json
 from deepfusenet.training.run_info import RUN_FILE, SEGMENT_FIELDS, RunInfo
@@ -557,9 +567,11 @@ class Training:
             self.run.plots / f"{name}_confusion.png",
             self.plot_title(f"{name}: test accuracy {metrics['accuracy']:.3f}"),
         )
+        probes = self.metrics.get("linear_probe")
+        beside = f"; {probe_text(probes, probe_of_stage(name))}" if probes else ""
         self.log(
             f"  {name}: test accuracy {metrics['accuracy']:.3f}, vegetation TPR "
-            f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}"
+            f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}{beside}"
         )
         return metrics
 
@@ -591,31 +603,59 @@ class Training:
                 f"first (--stages {' '.join(STAGES[: STAGES.index(stage) + 1])})"
             )
 
+    def frozen_base_features(self, stream: str, base: keras.Model) -> dict[str, np.ndarray]:
+        """The frozen conv base's features of every split (``{split: (N, h, w, c)}``), cached.
+
+        The bottleneck stage's top models and the linear probe are both trained on them.
+        """
+        index = STREAMS.index(stream)
+        extractor = build_feature_extractor(base, stream)
+        cache = self.cache(
+            "bottleneck",
+            stream=stream,
+            layer=str(base.output.shape[1:]),
+            base_weights=model_weights_digest(base),
+        )
+        features = {}
+        for split in self.split_names():
+            features[split], hit = cache.get_or_compute(
+                split,
+                lambda split=split, extractor=extractor, index=index: compute_features(
+                    extractor, self.arrays(split)[index], self.config.batch_size
+                ),
+            )
+            self.log(
+                f"  bottleneck {stream}/{split}: features {features[split].shape} "
+                f"({'cached' if hit else 'computed'})"
+            )
+        return features
+
+    def linear_probe(self) -> None:
+        """The run's baseline (:mod:`deepfusenet.training.linear_probe`) -> ``metrics.json``.
+
+        Run before the stages, so that each stage's console line shows its probe beside it; the
+        random seeds are set again afterwards, so the stages start as they would without it.
+        """
+        started = time.perf_counter()
+        features = {s: self.frozen_base_features(s, self.conv_base(s)) for s in STREAMS}
+        labels = {split: self.labels(split) for split in self.split_names()}
+        probes = linear_probes(
+            features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
+        )
+        probes["weights"] = self.weights_label
+        probes["seconds"] = time.perf_counter() - started
+        self.metrics["linear_probe"] = probes
+        write_json(self.run.root / "metrics.json", self.metrics)
+        for line in summary_lines(self.metrics)[: len(STREAMS) + 1]:
+            self.log(line)
+        keras.utils.set_random_seed(int(self.config.seed))
+
     # ----------------------------------------------------------------------------- stages
     def bottleneck_stage(self) -> None:
         """A.11: cached conv-base features per split, a top model per stream."""
         for stream in STREAMS:
-            index = STREAMS.index(stream)
             base = self.conv_base(stream)
-            extractor = build_feature_extractor(base, stream)
-            cache = self.cache(
-                "bottleneck",
-                stream=stream,
-                layer=str(base.output.shape[1:]),
-                base_weights=model_weights_digest(base),
-            )
-            features = {}
-            for split in self.split_names():
-                features[split], hit = cache.get_or_compute(
-                    split,
-                    lambda split=split, extractor=extractor, index=index: compute_features(
-                        extractor, self.arrays(split)[index], self.config.batch_size
-                    ),
-                )
-                self.log(
-                    f"  bottleneck {stream}/{split}: features {features[split].shape} "
-                    f"({'cached' if hit else 'computed'})"
-                )
+            features = self.frozen_base_features(stream, base)
             name = f"bottleneck_{stream}"
             shape = features["train"].shape[1:]
             model, history = self.fit(
@@ -949,6 +989,10 @@ class Training:
             "fuse": self.fuse_stage,
             "segment": self.segment_stage,
         }
+        if set(self.stages) & set(PATCH_STAGES) and "linear_probe" not in self.metrics:
+            self.log("linear probe: started")
+            with strategy.scope():
+                self.linear_probe()
         for stage in self.stages:
             if self.config.resume and self.run.stage_done(stage):
                 self.log(f"stage {stage}: already finished in {self.run.root}, skipped")
@@ -1010,6 +1054,8 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
         f"px, {config.precision}, pid {os.getpid()}, python {sys.version.split()[0]}"
     )
     metrics = training.run_all()
+    for line in summary_lines(metrics):
+        log(line)
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
     training.run.update_json(
         "timing.json",

@@ -140,3 +140,73 @@ def test_stage_names_map_to_their_probe_and_the_summary_shows_the_margin():
         "bottleneck_visual: test accuracy 0.750 vs linear probe visual 0.500 (+0.250)" in lines[3]
     )
     assert summary_lines({"bottleneck_visual": {"accuracy": 0.75}}) == []
+
+
+@pytest.fixture(scope="module")
+def tiny_sample(tmp_path_factory):
+    from plants18.generate import generate_sample
+
+    root = tmp_path_factory.mktemp("data") / "plants18"
+    return generate_sample(root, patch_size=32, train=2, val=1, test=1, n_scenes=0, n_donuts=0)
+
+
+def tiny_run(data, out, lines, weights="none"):
+    from deepfusenet.training.trainer import TrainConfig, run_training
+
+    config = TrainConfig(
+        data=str(data),
+        out=str(out),
+        stages=["bottleneck"],
+        epochs={"bottleneck": 2},
+        batch_size=8,
+        image_size=32,
+        weights=str(weights),
+        verbose=0,
+    )
+    return run_training(config, log=lines.append)
+
+
+def test_every_run_records_the_probe_and_prints_it_beside_the_stage(tiny_sample, tmp_path):
+    import json
+
+    lines: list[str] = []
+    tiny_run(tiny_sample, tmp_path / "run", lines)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    probes = metrics["linear_probe"]
+    assert probes["weights"] == "none" and probes["c_grid"] == list(C_GRID)
+    for probe, width in zip(PROBES, (512, 512, 1024), strict=True):
+        result = probes[probe]
+        assert 0.0 <= result["accuracy"] <= 1.0 and result["C"] in C_GRID
+        assert result["n_features"] == width and result["n_train"] == 8  # 2 pairs x 4 classes
+        assert np.sum(result["confusion_matrix"]) == 4  # 1 test pair per class
+        # 3 vegetation classes of 4 (grass, trees, vegetation): rates are ratios of 3 and of 1
+        assert result["vegetation_tpr"] * 3 == pytest.approx(round(result["vegetation_tpr"] * 3))
+        assert result["vegetation_fpr"] in (0.0, 1.0)
+    text = "\n".join(lines)
+    assert "  linear probe concatenated " in text
+    stage_line = next(line for line in lines if line.startswith("  bottleneck_visual: test"))
+    assert "; linear probe visual " in stage_line
+    assert "bottleneck_thermal: test accuracy" in text and "vs linear probe thermal" in text
+
+
+def test_the_probe_leaves_the_stages_as_they_were(tiny_sample, tmp_path, monkeypatch):
+    """The seeds are set again after the probe: the bottleneck stage trains as without it.
+
+    A weights file, not ``none``: random bases are re-seeded per stream anyway, so only loaded
+    weights leave the top models' initialisation to the run's random state.
+    """
+    import json
+
+    from deepfusenet.models.backbone import build_conv_base
+    from deepfusenet.training.trainer import Training
+
+    weights = tmp_path / "base.weights.h5"
+    build_conv_base("vgg16", "visual", 32, weights="none").save_weights(weights)
+    tiny_run(tiny_sample, tmp_path / "with", [], weights)
+    monkeypatch.setattr(Training, "linear_probe", lambda self: None)
+    tiny_run(tiny_sample, tmp_path / "without", [], weights)
+    histories = [
+        json.loads((tmp_path / n / "history.json").read_text()) for n in ("with", "without")
+    ]
+    assert histories[0] == histories[1]
+    assert "linear_probe" not in json.loads((tmp_path / "without" / "metrics.json").read_text())
