@@ -83,32 +83,63 @@ def convert_cwfid(
     ValueError
         A missing image or mask, or a scale outside (0, 1].
     """
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale {scale} must lie in (0, 1]")
     names = []
     for number in numbers:
         name = f"{number:03d}"
-        image_path, mask_path = (
-            source / "images" / f"{name}_image.png",
-            source / "masks" / f"{name}_mask.png",
-        )
-        image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-        if image is None or mask is None:
-            raise ValueError(
-                f"CWFID image {image_path} or mask {mask_path} is missing or unreadable; see {source / 'README.md'}"
-            )
-        visual = image[:, :, ::-1]  # RGB: R = B = red, G = NIR
-        nir = image[:, :, 1]
-        vegetation = np.where(mask == 0, 255, 0).astype(np.uint8)
-        if scale < 1:
-            size = (int(round(image.shape[1] * scale)), int(round(image.shape[0] * scale)))
-            visual = cv2.resize(visual, size, interpolation=cv2.INTER_AREA)
-            nir = cv2.resize(nir, size, interpolation=cv2.INTER_AREA)
-            vegetation = cv2.resize(vegetation, size, interpolation=cv2.INTER_NEAREST)
-        write_scene(scenes, name, np.ascontiguousarray(visual), nir, vegetation)
+        visual, nir, vegetation = read_cwfid_image(source, name, scale=scale)
+        write_scene(scenes, name, visual, nir, vegetation)
         names.append(name)
     return names
+
+
+def scaled_size(shape: tuple[int, ...], scale: float) -> tuple[int, int]:
+    """``(width, height)`` of a frame of ``shape`` (H, W, ...) shrunk by ``scale`` (cv2 order)."""
+    return int(round(shape[1] * scale)), int(round(shape[0] * scale))
+
+
+def read_cwfid_image(
+    source: Path, name: str, *, scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One CWFID image as the scene layout holds it (module docstring, step 1).
+
+    Parameters
+    ----------
+    source : the CWFID folder (``images/NNN_image.png``, ``masks/NNN_mask.png``)
+    name : the image number as written in the file names, e.g. ``"001"``
+    scale : shrink factor in (0, 1]; frames by area interpolation, the mask nearest-neighbour
+
+    Returns
+    -------
+    visual : (H, W, 3) uint8 RGB, the composite as it is (R = B = red, G = NIR)
+    nir : (H, W) uint8, its G channel (the near-infrared band)
+    vegetation : (H, W) uint8, 255 where the CWFID mask is 0 (vegetation), else 0
+
+    Raises
+    ------
+    ValueError
+        A missing or unreadable image or mask, or a scale outside (0, 1].
+    """
+    if not 0 < scale <= 1:
+        raise ValueError(f"--scale {scale} must lie in (0, 1]")
+    image_path, mask_path = (
+        source / "images" / f"{name}_image.png",
+        source / "masks" / f"{name}_mask.png",
+    )
+    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+    mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+    if image is None or mask is None:
+        raise ValueError(
+            f"CWFID image {image_path} or mask {mask_path} is missing or unreadable; see {source / 'README.md'}"
+        )
+    visual = image[:, :, ::-1]  # RGB: R = B = red, G = NIR
+    nir = image[:, :, 1]
+    vegetation = np.where(mask == 0, 255, 0).astype(np.uint8)
+    if scale < 1:
+        size = scaled_size(image.shape, scale)
+        visual = cv2.resize(visual, size, interpolation=cv2.INTER_AREA)
+        nir = cv2.resize(nir, size, interpolation=cv2.INTER_AREA)
+        vegetation = cv2.resize(vegetation, size, interpolation=cv2.INTER_NEAREST)
+    return np.ascontiguousarray(visual), np.ascontiguousarray(nir), vegetation
 
 
 def link_subset(scenes: Path, target: Path, names: list[str]) -> Path:

@@ -280,6 +280,7 @@ def build_patches(
     seed: int = 0,
     overwrite: bool = False,
     registration: Registration | None = None,
+    drop_classes: tuple[str, ...] = (),
 ) -> dict:
     """Cut labelled scenes into a plants18-layout patch dataset (see module docstring).
 
@@ -300,6 +301,8 @@ def build_patches(
     overwrite : replace an existing ``out``
     registration : warp each thermal frame onto its visual frame before cutting
         (:func:`preprocessing.registration_file.read_registration`); None: the frames as stored
+    drop_classes : class names whose windows are left out (e.g. pixels of unknown class), listed
+        in ``patches.json`` as ``dropped_classes`` when given
 
     Returns
     -------
@@ -369,7 +372,7 @@ def build_patches(
                     source=str(scene.mask),
                 )
                 for (row, col), label, pure in zip(origins, labels, purity, strict=True):
-                    if pure >= min_purity:
+                    if pure >= min_purity and label not in drop_classes:
                         chosen.setdefault(label, []).append((scene, int(row), int(col)))
             counts[split] = {}
             for label in sorted(chosen):
@@ -399,6 +402,8 @@ def build_patches(
             "classes": class_names,
             "counts": counts,
         }
+        if drop_classes:
+            manifest["dropped_classes"] = sorted(drop_classes)
         if registration is not None:
             document = json.loads(Path(registration.path).read_text(encoding="utf-8"))
             manifest["registration"] = {**registration.summary(), "document": document}

@@ -314,3 +314,21 @@ def test_registration_of_other_frames_is_refused(tmp_path, capsys):
     argv = ["--scenes", str(tmp_path / "scenes"), "--window", "8", "--split", "train:1,val:2"]
     assert main([*argv, "--out", str(tmp_path / "o"), "--registration", str(reg)]) == 2
     assert "made for thermal frames of 32x32" in capsys.readouterr().err
+
+
+def test_dropped_classes_leave_their_windows_out(tmp_path):
+    # class ids: left 8 columns 1 (grass), middle 8 columns 2 (unknown), right 8 columns 0
+    mask = np.zeros(SIZE, np.uint8)
+    mask[:, :8], mask[:, 8:16] = 1, 2
+    write_scene(tmp_path / "scenes", "001", np.zeros((*SIZE, 3), np.uint8), mask * 50, mask)
+    names = {0: "non_vegetation", 1: "grass", 2: "unknown"}
+    kept = build_patches(tmp_path / "scenes", tmp_path / "kept", window=8, stride=8,
+                         splits={"train": ["001"]}, class_ids=names)  # fmt: skip
+    assert kept["counts"]["train"] == {"grass": 2, "non_vegetation": 2, "unknown": 2}
+    assert "dropped_classes" not in kept
+    dropped = build_patches(tmp_path / "scenes", tmp_path / "dropped", window=8, stride=8,
+                            splits={"train": ["001"]}, class_ids=names,
+                            drop_classes=("unknown",))  # fmt: skip
+    assert dropped["counts"]["train"] == {"grass": 2, "non_vegetation": 2}
+    assert dropped["dropped_classes"] == ["unknown"]
+    assert not (tmp_path / "dropped" / "images" / "train" / "unknown").exists()
