@@ -28,7 +28,7 @@ import numpy as np
 from deepfusenet.training.evaluation import confusion_matrix, metrics_from_confusion
 
 #: Inverse L2 regularisation strengths tried on the validation split.
-C_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+C_GRID = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
 #: ``C`` used when there is no validation split to choose it on.
 DEFAULT_C = 1.0
 #: The probes of a two-stream run, in reporting order.
