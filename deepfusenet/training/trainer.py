@@ -646,8 +646,10 @@ class Training:
         probes["seconds"] = time.perf_counter() - started
         self.metrics["linear_probe"] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
+        self.run.update_json("timing.json", {"linear_probe": probes["seconds"]})
         for line in summary_lines(self.metrics)[: len(STREAMS) + 1]:
             self.log(line)
+        self.log(f"linear probe: finished in {probes['seconds']:.1f} s")
         keras.utils.set_random_seed(int(self.config.seed))
 
     # ----------------------------------------------------------------------------- stages
