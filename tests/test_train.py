@@ -363,45 +363,60 @@ KILL_CASES = {
 }
 
 
+def _train_command(*options: str) -> tuple[list[str], dict[str, str]]:
+    """``python train.py OPTIONS`` in a fresh process, and its environment (the repo on the path)."""
+    import sys
+    from pathlib import Path
+
+    script = Path(train.__file__)
+    env = {**os.environ, "PYTHONPATH": str(script.parent)}
+    return [sys.executable, str(script), *options], env
+
+
+def _kill_9_after_first_epoch(command: list[str], env: dict[str, str], record) -> int:
+    """Start ``command``, SIGKILL it once ``record`` (a checkpoint json) has a finished epoch.
+
+    Returns the epochs the record holds after the kill.
+    """
+    import signal
+    import subprocess
+    import time
+
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 240
+    try:
+        while not (record.is_file() and json.loads(record.read_text())["epochs_done"] >= 1):
+            assert process.poll() is None, f"train.py ended before {record.name} had an epoch"
+            assert time.monotonic() < deadline, f"no epoch in {record.name} in 240 s"
+            time.sleep(0.02)
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.wait(timeout=60)
+    assert process.returncode == -signal.SIGKILL
+    return json.loads(record.read_text())["epochs_done"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("stage", sorted(KILL_CASES))
 def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, scene_sample,
                                                            tmp_path):  # fmt: skip
     """A real SIGKILL after the stage's first finished epoch; then ``--resume --out RUN`` alone."""
-    import signal
     import subprocess
-    import sys
-    import time
-    from pathlib import Path
 
     options, watched, histories = KILL_CASES[stage]
     data = scene_sample if stage == "segment" else tiny_sample
     epochs = int(options[options.index("--segment-epochs" if stage == "segment" else "--epochs")
                          + 1])  # fmt: skip
     out = tmp_path / "run"
-    script = str(Path(train.__file__))
-    command = [sys.executable, script, "--data", str(data), "--out", str(out), "--weights",
-               "none", "--quiet", *options]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(Path(train.__file__).parent)}
-    record = out / "checkpoints" / f"{watched}.json"
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 240
-    try:
-        while not (record.is_file() and json.loads(record.read_text())["epochs_done"] >= 1):
-            assert process.poll() is None, "train.py ended before its first epoch was recorded"
-            assert time.monotonic() < deadline, "no epoch recorded in 240 s"
-            time.sleep(0.02)
-        process.send_signal(signal.SIGKILL)
-    finally:
-        process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL
-    done = json.loads(record.read_text())["epochs_done"]
+    command, env = _train_command("--data", str(data), "--out", str(out), "--weights", "none",
+                                  "--quiet", *options)  # fmt: skip
+    done = _kill_9_after_first_epoch(command, env, out / "checkpoints" / f"{watched}.json")
     assert 1 <= done < epochs  # killed mid-stage
     assert not (out / f"{watched}.keras").exists()
 
-    resumed = subprocess.run([sys.executable, script, "--resume", "--out", str(out)], env=env,
-                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    resume, _ = _train_command("--resume", "--out", str(out))
+    resumed = subprocess.run(resume, env=env, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"{watched}: resuming after epoch" in resumed.stdout
     history = json.loads((out / "history.json").read_text())
@@ -409,6 +424,58 @@ def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, s
         assert len(history[name][key]) == epochs  # every epoch, the killed run's included
     state = json.loads((out / "state.json").read_text())
     assert state["completed_stages"] == [stage]
+
+
+# epochs of the models killed (one per stage) and of the others, which only need to exist
+PATCH_KILL_EPOCHS = {"bottleneck": 1, "autoencoder": 4, "safe-cnn": 1, "finetune": 4, "fuse": 4}
+# stage: the checkpoint record watched before the SIGKILL
+PATCH_KILL_TARGETS = {"autoencoder": "autoencoder_visual", "finetune": "finetune_visual",
+                      "fuse": "fusion_head"}  # fmt: skip
+
+
+@pytest.mark.slow
+def test_kill_9_in_autoencoder_finetune_and_fuse_then_resume_equals_an_uninterrupted_run(
+    tiny_sample, tmp_path
+):
+    """SIGKILL in each of the three stages in turn, ``--resume --out RUN`` alone after each.
+
+    The resumed run keeps every finished epoch and, in deterministic mode (the default), ends
+    with the metrics and histories of the same command run without interruption: every random
+    draw of a fit is seeded from (seed, model, epoch) (``checkpointing.fit_resumable``).
+    """
+    import subprocess
+
+    epochs = [arg for stage, n in PATCH_KILL_EPOCHS.items() for arg in (f"--{stage}-epochs",
+              str(n))]  # fmt: skip
+    options = ["--data", str(tiny_sample), *PATCH_STAGES, *TINY, *epochs]
+    killed = tmp_path / "killed"
+    command, env = _train_command(*options, "--out", str(killed))
+    resume, _ = _train_command("--resume", "--out", str(killed))
+    for stage, watched in PATCH_KILL_TARGETS.items():
+        record = killed / "checkpoints" / f"{watched}.json"
+        done = _kill_9_after_first_epoch(command, env, record)
+        assert 1 <= done < PATCH_KILL_EPOCHS[stage], stage  # killed mid-stage
+        assert not (killed / f"{watched}.keras").exists()
+        assert stage not in json.loads((killed / "state.json").read_text())["completed_stages"]
+        command = resume
+    resumed = subprocess.run(resume, env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "fusion_head: resuming after epoch" in resumed.stdout
+
+    state = json.loads((killed / "state.json").read_text())
+    assert state["completed_stages"] == ["bottleneck", "autoencoder", "finetune", "fuse"]
+    history = json.loads((killed / "history.json").read_text())
+    for name, stage in (("autoencoder_visual", "autoencoder"), ("autoencoder_thermal",
+                        "autoencoder"), ("finetune_visual", "finetune"), ("finetune_thermal",
+                        "finetune"), ("deepfusenet", "fuse")):  # fmt: skip
+        assert len(history[name]["loss"]) == PATCH_KILL_EPOCHS[stage], name
+
+    straight = tmp_path / "straight"
+    assert train.main([*options, "--out", str(straight)]) == 0
+    assert json.loads((straight / "history.json").read_text()) == history
+    assert json.loads((straight / "metrics.json").read_text()) == json.loads(
+        (killed / "metrics.json").read_text()
+    )
 
 
 def test_the_registration_a_datasets_windows_were_cut_with_reaches_run_json(tiny_sample, tmp_path):

@@ -7,14 +7,23 @@ the previous epoch's file is removed afterwards. A run killed mid-epoch therefor
 the last *finished* epoch: no finished epoch is lost or repeated, the unfinished one is redone.
 A record whose model file is gone is an error (:class:`CheckpointMissingError`), never a silent
 restart that would drop the recorded epochs.
+
+With a ``seed``, every random draw of a fit is a function of (seed, model name, epoch) alone:
+the initialisation is seeded before ``build``, and each epoch is fitted on its own with the global
+seeds (the shuffle order) and the layers' seed generators (dropout) set from that triple. A .keras
+file keeps weights and optimizer state but not the seed generators' states, and a resumed process
+starts with fresh global seeds, so without this a resumed run would shuffle and drop out
+differently from an uninterrupted one; with it, the two give the same metrics (deterministic ops).
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from pathlib import Path
 
 import keras
+import numpy as np
 
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.training.run_folder import read_json, write_json
@@ -49,6 +58,23 @@ class EpochCheckpoint(keras.callbacks.Callback):
             (self.folder / old).unlink(missing_ok=True)
 
 
+def epoch_seed(seed: int, name: str, epoch: int) -> int:
+    """A seed in [0, 2**31) from the run's seed, the model's name and the epoch (-1: the build)."""
+    digest = hashlib.sha256(f"{int(seed)}/{name}/{int(epoch)}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") % 2**31
+
+
+def reseed(model: keras.Model | None, seed: int) -> None:
+    """Set the global seeds and every seed generator state of ``model`` (dropout) from ``seed``."""
+    keras.utils.set_random_seed(seed)
+    if model is None:
+        return
+    states = [v for v in model.variables if v.name == "seed_generator_state"]
+    for index, state in enumerate(states):
+        start = np.array([(seed + 7919 * index) % 2**31, 0], dtype=state.dtype)
+        state.assign(start.reshape(state.shape))
+
+
 def checkpoint_state(folder: str | Path, name: str) -> dict | None:
     """The committed checkpoint state of ``name``, or None."""
     return read_json(Path(folder) / f"{name}.json", None)
@@ -64,6 +90,7 @@ def fit_resumable(
     fit_kwargs: dict,
     callbacks: list | None = None,
     log: Callable[[str], None] = print,
+    seed: int | None = None,
 ) -> tuple[keras.Model, dict[str, list[float]]]:
     """``model.fit`` for ``epochs`` epochs, continuing from a checkpoint when ``resume``.
 
@@ -75,6 +102,10 @@ def fit_resumable(
     resume : continue from the checkpoint of ``name`` if one exists
     fit_kwargs : passed to ``model.fit`` (x, y, validation_data, batch_size, ...)
     callbacks : extra callbacks (the checkpoint callback is added last)
+    seed : when given, the build and each epoch are seeded from (seed, name, epoch), one
+        ``model.fit`` call per epoch, so that a resumed fit repeats an uninterrupted one (see
+        module docstring); None: one ``fit`` over all epochs, seeded by the caller (a tf.data
+        input that must not restart each epoch)
 
     Returns
     -------
@@ -100,16 +131,19 @@ def fit_resumable(
         history = state["history"]
         log(f"  {name}: resuming after epoch {initial_epoch}/{epochs}")
     else:
+        if seed is not None:
+            reseed(None, epoch_seed(seed, name, -1))
         model = build()
         initial_epoch = 0
         history = {}
     if initial_epoch < epochs:
         checkpoint = EpochCheckpoint(folder, name, history)
-        model.fit(
-            **fit_kwargs,
-            epochs=epochs,
-            initial_epoch=initial_epoch,
-            callbacks=[*(callbacks or []), checkpoint],
-        )
+        every = [*(callbacks or []), checkpoint]
+        if seed is None:
+            model.fit(**fit_kwargs, epochs=epochs, initial_epoch=initial_epoch, callbacks=every)
+        else:
+            for epoch in range(initial_epoch, epochs):
+                reseed(model, epoch_seed(seed, name, epoch))
+                model.fit(**fit_kwargs, epochs=epoch + 1, initial_epoch=epoch, callbacks=every)
         history = checkpoint.history
     return model, history

@@ -578,6 +578,7 @@ class Training:
             fit_kwargs=kwargs,
             callbacks=callbacks,
             log=self.log,
+            seed=self.config.seed,
         )
 
     def validation(self, inputs: Callable[[str], object]):
