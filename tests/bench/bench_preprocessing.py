@@ -1,13 +1,14 @@
-"""Benchmark: the vectorised MNDVI + TRF path against a straight transcription of the MATLAB logic.
+"""Benchmark: the kit's MNDVI + TRF path against a vectorised transcription of the MATLAB steps.
 
-    python tests/bench/bench_preprocessing.py [--repeats N]
+    python tests/bench/bench_preprocessing.py [--repeats N] [--rounds R]
 
 One core (BLAS/OpenCV threads set to 1 before NumPy and OpenCV load). A synthetic 640x480
 visual + thermal pair (cold sky, cool leaves, hot pavement, noise). Prints, measured in this run:
 
-- frames/s of ``mndvi_mask`` and ``trf_mask`` (the fast path) and of the transcription (per-pixel
-  loops for the index, the threshold search, the band test and a stack flood fill, as the MATLAB
-  of A.7-A.10 is written), and their ratio;
+- frames/s of ``mndvi_mask`` and of ``trf_details`` (both masks in one call) against a vectorised
+  NumPy/SciPy transcription of the MATLAB steps of vegdetect_IRR.m (what MATLAB itself would run:
+  elementwise index, histcounts + graythresh, imopen, multithresh, bwlabel, each step once, the
+  MNDVI mask reused by TRF), their ratios, and how many pixels the two sides' masks differ on;
 - time per cost evaluation of the genetic search: histogram cost (O(bins)) against the
   pixel-wise ClusteringCost2.m cost (pdist2 over every pixel, vectorised as MATLAB does), single
   and batched over a population, and their ratio; and a check that both give the same cost.
@@ -32,9 +33,11 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from scipy import ndimage  # noqa: E402
+
 from preprocessing.genetic import clustering_cost_histogram  # noqa: E402
 from preprocessing.thermal import histogram  # noqa: E402
-from preprocessing.trf import mndvi_mask, trf_details, trf_mask  # noqa: E402
+from preprocessing.trf import mndvi_mask, trf_details  # noqa: E402
 
 cv2.setNumThreads(1)
 HEIGHT, WIDTH = 480, 640
@@ -59,29 +62,68 @@ def synthetic_pair(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return np.clip(visual, 0, 255).astype(np.uint8), np.clip(thermal, 0, 255).astype(np.uint8)
 
 
-# --- straight transcription of the MATLAB logic (per-pixel loops), for the ratio only ----------
+# --- vectorised NumPy transcription of the MATLAB steps (vegdetect_IRR.m, A.7-A.8) ------------
+# What MATLAB itself runs, each step once, with NumPy/SciPy standing in for its built-ins:
+# elementwise index (irCompare), histcounts + graythresh (Otsu over the histogram, vectorised),
+# imopen(bw, ones(3)), imhist + multithresh(ir, 2) (every pair of levels scored at once), the
+# band test, bwlabel + keeping the labels that hold a seed (bwselect / imreconstruct), and the
+# final and + imopen. It computes the MNDVI mask once and reuses it for TRF, as the kit does.
+OPENING = np.ones((3, 3), bool)
+
+
+def _otsu_level(counts: np.ndarray) -> int:
+    """graythresh on a histogram: the last bin of the lower class (between-class variance max)."""
+    p = counts / counts.sum()
+    omega = np.cumsum(p)
+    mu = np.cumsum(p * np.arange(p.size))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        between = (mu[-1] * omega - mu) ** 2 / (omega * (1.0 - omega))
+    return int(np.nanargmax(between[:-1]))
+
+
+def _multithresh_two(counts: np.ndarray) -> tuple[int, int]:
+    """multithresh(ir, 2) on a histogram: every pair of levels (k1 < k2) scored at once."""
+    p = counts / counts.sum()
+    levels = np.arange(p.size)
+    w = np.cumsum(p)
+    m = np.cumsum(p * levels)
+    k1, k2 = np.triu_indices(p.size - 1, 1)
+    w0, w1, w2 = w[k1], w[k2] - w[k1], 1.0 - w[k2]
+    m0, m1, m2 = m[k1], m[k2] - m[k1], m[-1] - m[k2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        between = m0**2 / w0 + m1**2 / w1 + m2**2 / w2
+    between[(w0 == 0) | (w1 == 0) | (w2 == 0)] = -np.inf
+    best = int(np.argmax(between))
+    return int(k1[best]), int(k2[best])
+
+
+def matlab_index_mask(visual: np.ndarray, thermal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """irCompare with graythresh: (index (H, W) float64, MNDVI mask before the opening)."""
+    red = visual[:, :, 0].astype(np.float64)
+    ir = thermal.astype(np.float64)
+    total = ir + red
+    index = np.divide(ir - red, total, out=np.zeros_like(total), where=total != 0)
+    counts, edges = np.histogram(index, bins=256, range=(-1.0, 1.0))
+    return index, index > edges[_otsu_level(counts) + 1]
 
 
 def matlab_mndvi_mask(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
-    """Per-pixel MNDVI, an Otsu threshold found by looping over levels and pixels, per-pixel test."""
-    height, width = thermal.shape
-    index = [[0.0] * width for _ in range(height)]
-    for row in range(height):
-        for col in range(width):
-            red = float(visual[row, col, 0])
-            ir = float(thermal[row, col])
-            total = ir + red
-            index[row][col] = (ir - red) / total if total != 0 else 0.0
-    counts = [0] * 256
-    for row in range(height):
-        for col in range(width):
-            counts[min(255, int((index[row][col] + 1.0) * 128.0))] += 1
-    threshold = _matlab_otsu(counts) / 128.0 - 1.0
-    mask = np.zeros((height, width), bool)
-    for row in range(height):
-        for col in range(width):
-            mask[row, col] = index[row][col] > threshold
-    return mask
+    """The MNDVI mask: irCompare, graythresh, imopen(bw, ones(3))."""
+    _, raw = matlab_index_mask(visual, thermal)
+    return ndimage.binary_opening(raw, OPENING)
+
+
+def matlab_trf_masks(visual: np.ndarray, thermal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(MNDVI mask, TRF mask) of a day frame, each step once (see the section comment)."""
+    colour = matlab_mndvi_mask(visual, thermal)
+    counts = np.bincount(thermal.ravel(), minlength=256)  # imhist of a uint8 frame
+    low, high = _multithresh_two(counts)  # the day band: the middle of three thermal classes
+    band = (thermal > low) & (thermal <= high)
+    labels, _ = ndimage.label(band, structure=OPENING)  # 8-connected components
+    seeded = np.zeros(labels.max() + 1, bool)
+    seeded[labels[colour & band]] = True
+    seeded[0] = False
+    return colour, ndimage.binary_opening(colour & seeded[labels], OPENING)
 
 
 def _matlab_clustering_cost(values, centres) -> float:
@@ -90,57 +132,6 @@ def _matlab_clustering_cost(values, centres) -> float:
     x = np.asarray(values, dtype=np.float64).ravel()
     m = np.asarray(centres, dtype=np.float64).ravel()
     return float(np.abs(x[:, None] - m[None, :]).min(axis=1).sum())
-
-
-def _matlab_otsu(counts: list[int]) -> float:
-    total = sum(counts)
-    best, best_level = -1.0, 0
-    for level in range(255):
-        w0 = sum(counts[: level + 1])
-        w1 = total - w0
-        if w0 == 0 or w1 == 0:
-            continue
-        m0 = sum(i * counts[i] for i in range(level + 1)) / w0
-        m1 = sum(i * counts[i] for i in range(level + 1, 256)) / w1
-        between = w0 * w1 * (m0 - m1) ** 2
-        if between > best:
-            best, best_level = between, level
-    return best_level + 1.0
-
-
-def matlab_trf_mask(visual: np.ndarray, thermal: np.ndarray) -> np.ndarray:
-    """MNDVI mask, a thermal band by per-pixel test, flood fill from seeds with a Python stack."""
-    colour = matlab_mndvi_mask(visual, thermal)
-    height, width = thermal.shape
-    counts = [0] * 256
-    for row in range(height):
-        for col in range(width):
-            counts[int(thermal[row, col])] += 1
-    split = _matlab_otsu(counts)
-    band = np.zeros((height, width), bool)
-    for row in range(height):
-        for col in range(width):
-            band[row, col] = thermal[row, col] < split
-    grown = np.zeros((height, width), bool)
-    for row in range(height):
-        for col in range(width):
-            if colour[row, col] and band[row, col] and not grown[row, col]:
-                stack = [(row, col)]
-                grown[row, col] = True
-                while stack:
-                    r, c = stack.pop()
-                    for dr in (-1, 0, 1):
-                        for dc in (-1, 0, 1):
-                            rr, cc = r + dr, c + dc
-                            inside = 0 <= rr < height and 0 <= cc < width
-                            if inside and band[rr, cc] and not grown[rr, cc]:
-                                grown[rr, cc] = True
-                                stack.append((rr, cc))
-    out = np.zeros((height, width), bool)
-    for row in range(height):
-        for col in range(width):
-            out[row, col] = colour[row, col] and grown[row, col]
-    return out
 
 
 def _rate(function, repeats: int) -> float:
@@ -153,29 +144,42 @@ def _rate(function, repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=50, help="frames timed for the fast path")
+    parser.add_argument("--repeats", type=int, default=30, help="frames timed per side and round")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating kit/baseline rounds")
     args = parser.parse_args()
     visual, thermal = synthetic_pair()
 
-    fast_mndvi = _rate(lambda: mndvi_mask(visual, thermal), args.repeats)
-    fast_trf = _rate(lambda: trf_mask(visual, thermal, time_of_day="day"), args.repeats)
-    # One trf_details call yields both masks (TRF starts from the MNDVI mask).
-    fast_both = _rate(lambda: trf_details(visual, thermal, time_of_day="day"), args.repeats)
-    started = time.perf_counter()
-    matlab_mndvi_mask(visual, thermal)
-    slow_mndvi = 1.0 / (time.perf_counter() - started)
-    started = time.perf_counter()
-    matlab_trf_mask(visual, thermal)
-    slow_trf = 1.0 / (time.perf_counter() - started)
-    slow_both = 1.0 / (1.0 / slow_mndvi + 1.0 / slow_trf)
+    # One trf_details call yields both masks (TRF starts from the MNDVI mask), and one
+    # matlab_trf_masks call too: each step counted once on both sides. Kit and transcription
+    # alternate, round by round, so that a change of machine load hits both.
+    pairs = {
+        "MNDVI mask": (
+            lambda: mndvi_mask(visual, thermal),
+            lambda: matlab_mndvi_mask(visual, thermal),
+        ),
+        "MNDVI + TRF (one call)": (
+            lambda: trf_details(visual, thermal, time_of_day="day"),
+            lambda: matlab_trf_masks(visual, thermal),
+        ),
+    }
+    rates = {name: ([], []) for name in pairs}
+    for _ in range(args.rounds):
+        for name, (kit, transcription) in pairs.items():
+            rates[name][0].append(_rate(kit, args.repeats))
+            rates[name][1].append(_rate(transcription, args.repeats))
+    result = trf_details(visual, thermal, time_of_day="day")
+    colour, fused = matlab_trf_masks(visual, thermal)
 
-    print(f"640x480 pair, one core; fast path timed over {args.repeats} frames")
-    print(f"  MNDVI mask        fast {fast_mndvi:8.1f} frames/s   transcription {slow_mndvi:6.3f}")
-    print(f"  TRF mask          fast {fast_trf:8.1f} frames/s   transcription {slow_trf:6.3f}")
-    print(
-        f"  MNDVI + TRF (one trf_details call) fast {fast_both:8.1f} frames/s   transcription {slow_both:6.3f}"
-        f"   ratio {fast_both / slow_both:8.0f}x"
-    )
+    print(f"640x480 pair, one core; {args.rounds} alternating rounds of {args.repeats} frames "
+          "per side, medians, in this run")  # fmt: skip
+    print("  baseline: vectorised NumPy/SciPy transcription of the MATLAB steps (vegdetect_IRR.m)")
+    for name, (kit, transcription) in rates.items():
+        ratios = sorted(k / t for k, t in zip(kit, transcription, strict=True))
+        print(f"  {name:23s} kit {np.median(kit):7.1f} frames/s   transcription "
+              f"{np.median(transcription):7.1f}   ratio {np.median(ratios):5.2f}x (rounds "
+              f"{ratios[0]:.2f}-{ratios[-1]:.2f}x)")  # fmt: skip
+    print(f"  masks differ on {np.count_nonzero(colour != result.mndvi_mask)} (MNDVI) and "
+          f"{np.count_nonzero(fused != result.mask)} (TRF) of {colour.size} pixels")  # fmt: skip
 
     counts, edges = histogram(thermal)
     levels = 0.5 * (edges[:-1] + edges[1:])
