@@ -25,7 +25,15 @@ Writes, under ``--out``:
 - ``plots/histograms/<name>.png`` for the first ``--max-histograms`` images: RGB, IR and MNDVI
   histograms with the thresholds drawn (dissertation Fig. 42-44).
 
-Exit status 0 on success, 2 on a usage or input error (the message names the files).
+Frames a method cannot process (``--time-of-day auto`` that cannot tell day from night on a
+frame, say) are skipped with an error line naming the frame and why; the other frames are
+finished, and ``thresholds.json`` / ``metrics.json`` list the skipped ones under
+``failed_frames``. Frames that are valid files but wrong for a method get a warning line naming
+them, recorded under ``warnings`` per image in ``thresholds.json``: a grey visual frame
+(R = G = B), with which MNDVI compares the IR band with a grey level instead of red.
+
+Exit status 0 on success, 1 when some frames failed (the others are written), 2 on a usage or
+input error (the message names the files; nothing this run wrote is left under ``--out``).
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from preprocessing.atomic_io import write_json_atomic
+from preprocessing.input_checks import grey_visual_warning
 from preprocessing.metrics import per_image_metrics, pooled_metrics, roc_counts, roc_from_counts
 from preprocessing.plots import plot_histograms, plot_roc
 from preprocessing.registration_file import load_registered_scene, read_registration
@@ -244,19 +253,30 @@ def run(args: argparse.Namespace) -> dict:
     truths: list[np.ndarray] = []
     roc_totals = {name: None for name in methods}
     thresholds_record: dict[str, dict] = {}
+    failed: dict[str, str] = {}
+    done: list[str] = []
     for number, scene_files in enumerate(scenes, start=1):
         if registration is None:
             scene = load_scene(scene_files, resize_ir=args.resize_ir)
         else:
             scene = load_registered_scene(scene_files, registration)
+        warnings = [] if "mndvi" not in methods else [grey_visual_warning(scene.visual)]
+        warnings = [f"visual frame {scene_files.visual}: {text}" for text in warnings if text]
+        for text in warnings:
+            print(f"warning: {text}", file=sys.stderr)
         try:
             details = trf_details(scene.visual, scene.ir, **options)
-        except ValueError as error:
-            raise ValueError(f"scene {scene.name!r} ({scene_files.visual}): {error}") from error
+            results = {name: functions[name](details, scene, options) for name in methods}
+        except ValueError as error:  # this frame only: the others are finished
+            failed[scene.name] = f"{scene_files.visual}: {error}"
+            print(f"error: frame {scene.name!r} skipped: {failed[scene.name]}", file=sys.stderr)
+            continue
+        done.append(scene.name)
         record = {"time_of_day": details.time_of_day}
+        if warnings:
+            record["warnings"] = warnings
         for name in methods:
-            function, roc_thresholds = functions[name], METHODS[name][1]
-            result = function(details, scene, options)
+            result, roc_thresholds = results[name], METHODS[name][1]
             write_png(
                 out / "masks" / name / f"{scene.name}.png", result.mask.astype(np.uint8) * 255
             )
@@ -292,14 +312,18 @@ def run(args: argparse.Namespace) -> dict:
             print(f"[{number}/{len(scenes)}] {scene.name} ({elapsed:.1f} s)", file=sys.stderr)
     seconds = time.perf_counter() - started
     applied = {} if registration is None else {"registration": registration.summary()}
-    summary = {"seconds": seconds, "n_images": len(scenes), **applied, "images": thresholds_record}
+    summary = {"seconds": seconds, "n_images": len(done), **applied, "images": thresholds_record}
+    if failed:
+        summary["failed_frames"] = failed
     if fitted:
         summary["fitted_thresholds"] = fitted
     write_json(out / "thresholds.json", summary)
     if not truths:
-        return {}
-    names = [scene.name for scene in scenes]
-    metrics: dict = {"n_images": len(scenes), "seconds": seconds, **applied, "methods": {}}
+        return {"failed_frames": failed} if failed else {}
+    names = done
+    metrics: dict = {"n_images": len(done), "seconds": seconds, **applied, "methods": {}}
+    if failed:
+        metrics["failed_frames"] = failed
     if fitted:
         metrics["fitted_thresholds"] = fitted
     curves, points = {}, {}
@@ -318,18 +342,37 @@ def run(args: argparse.Namespace) -> dict:
     return metrics
 
 
+def _files_under(folder: Path) -> set[Path]:
+    return {path for path in folder.rglob("*")} if folder.is_dir() else set()
+
+
+def _remove_new_files(folder: Path, before: set[Path]) -> None:
+    """Remove what this run added under ``folder`` (files, then the folders left empty)."""
+    added = sorted(_files_under(folder) - before, key=lambda path: len(path.parts), reverse=True)
+    for path in added:
+        if path.is_dir():
+            if not any(path.iterdir()):
+                path.rmdir()
+        else:
+            path.unlink(missing_ok=True)
+    if not before and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    before = _files_under(args.out)
     try:
         if args.max_histograms < 0:
             raise ValueError(f"--max-histograms must be >= 0, got {args.max_histograms}")
         metrics = run(args)
-    except ValueError as error:  # SceneError is a ValueError; messages name the files
+    except (ValueError, OSError) as error:  # SceneError is a ValueError; messages name the files
         print(f"error: {error}", file=sys.stderr)
+        _remove_new_files(args.out, before)
         return 2
-    if metrics:
+    if metrics.get("methods"):
         for name, result in metrics["methods"].items():
             pooled = result["pooled"]
             print(
@@ -338,6 +381,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"F1 {pooled['f1']:.4f}  FP/TP {pooled['fp_tp']:.4f}"
             )
     print(f"wrote {args.out}", file=sys.stderr)
+    failed = metrics.get("failed_frames", {})
+    if failed:
+        print(
+            f"error: {len(failed)} frame(s) failed and were skipped: {', '.join(failed)} "
+            f"(reasons above and in {args.out / 'thresholds.json'})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

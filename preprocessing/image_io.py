@@ -165,8 +165,8 @@ def normalise_thermal(image: np.ndarray, source: str = "thermal frame") -> np.nd
         if spread > RGB_GREY_TOLERANCE:
             raise ValueError(
                 f"{source}: thermal frame has 3 different channels (max spread {spread}); a "
-                "false-colour palette does not encode temperature. Save the camera's grey 8-bit "
-                "or 16-bit radiometric output instead"
+                "colour photograph or a false-colour palette does not encode temperature. Give "
+                "the thermal camera's grey 8-bit or 16-bit radiometric output instead"
             )
         return channels.mean(axis=2).astype(np.float32)
     if image.ndim != 2:

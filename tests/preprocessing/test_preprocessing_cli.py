@@ -126,3 +126,58 @@ def test_cli_fit_thresholds_on_training_scenes_adds_and_records_the_fitted_rows(
     assert main(args[:-1] + [str(tmp_path / "o2"), "--methods", "dvi_fitted"]) == 2
     assert "--fit-thresholds-on" in capsys.readouterr().err
     assert not (tmp_path / "o2").exists()
+
+
+def _args(root, out, *extra):
+    return ["--visual", str(root / "visual"), "--ir", str(root / "ir"), "--masks",
+            str(root / "masks"), "--out", str(out), "--quiet", *extra]  # fmt: skip
+
+
+def test_a_frame_auto_cannot_decide_is_skipped_and_the_others_finished(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=3)
+    # s1 is green all over: the excess-green cue covers every pixel, day or night is undecidable
+    cv2.imwrite(str(root / "visual" / "s1.png"), np.full((48, 64, 3), (30, 120, 30), np.uint8))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "auto")) == 1
+    err = capsys.readouterr().err
+    assert "frame 's1' skipped" in err and str(root / "visual" / "s1.png") in err
+    assert "cannot infer day/night" in err and "1 frame(s) failed" in err
+    for name in ("s0", "s2"):
+        assert (out / "masks" / "trf" / f"{name}.png").is_file()
+    assert not (out / "masks" / "trf" / "s1.png").exists()
+    thresholds = json.loads((out / "thresholds.json").read_text())
+    assert set(thresholds["images"]) == {"s0", "s2"} and thresholds["n_images"] == 2
+    assert "cannot infer day/night" in thresholds["failed_frames"]["s1"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["methods"]["trf"]["per_image"]) == {"s0", "s2"}
+    assert list(metrics["failed_frames"]) == ["s1"]
+
+
+def test_a_grey_visual_frame_given_to_mndvi_is_warned_and_recorded(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=2)
+    grey = cv2.cvtColor(cv2.imread(str(root / "visual" / "s0.png")), cv2.COLOR_BGR2GRAY)
+    cv2.imwrite(str(root / "visual" / "s0.png"), cv2.merge([grey, grey, grey]))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "day")) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: visual frame") == 1
+    assert str(root / "visual" / "s0.png") in err and "grey (R = G = B)" in err
+    images = json.loads((out / "thresholds.json").read_text())["images"]
+    assert "grey level instead of the red band" in images["s0"]["warnings"][0]
+    assert "warnings" not in images["s1"]
+    # without MNDVI among the methods nothing is said
+    capsys.readouterr()
+    assert main(_args(root, tmp_path / "thermal", "--time-of-day", "day", "--methods",
+                      "thermal")) == 0  # fmt: skip
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_a_colour_photograph_given_as_thermal_is_refused_naming_it(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=2)
+    photo = root / "ir" / "s1.png"
+    cv2.imwrite(str(photo), cv2.resize(cv2.imread(str(root / "visual" / "s1.png")), (64, 48)))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "day")) == 2
+    err = capsys.readouterr().err
+    assert str(photo) in err and "colour photograph" in err
+    assert not out.exists()  # s0's masks, written before s1 was read, are removed again
