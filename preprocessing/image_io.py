@@ -94,6 +94,20 @@ def find_truncation(data: bytes) -> str | None:
     return None
 
 
+def _decode(data: np.ndarray, path: Path) -> np.ndarray | None:
+    """``cv2.imdecode`` unchanged; None for no bytes; a header OpenCV refuses is a ValueError."""
+    if not data.size:
+        return None
+    try:
+        return cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    except cv2.error as error:  # e.g. a header claiming more than CV_IO_MAX_IMAGE_PIXELS
+        reason = str(error).strip().splitlines()[-1]
+        raise ValueError(
+            f"image file {path} cannot be decoded ({reason}); its header may claim an "
+            "impossible size: re-export it or remove it"
+        ) from None
+
+
 def _read_unchanged(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
@@ -102,7 +116,7 @@ def _read_unchanged(path: str | Path) -> np.ndarray:
     truncation = find_truncation(data.tobytes())
     if truncation is not None:
         raise ValueError(f"image file {path}: {truncation}; re-export or remove it")
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    image = _decode(data, path)
     if image is None:
         raise ValueError(
             f"image file {path} cannot be decoded (unreadable, truncated or not an image); "
@@ -238,7 +252,7 @@ def read_mask_ids(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else np.zeros(0, np.uint8)
-    mask = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    mask = _decode(data, path)
     if mask is None:
         raise ValueError(
             f"mask file {path} is missing or cannot be decoded; save masks as single-channel PNG"

@@ -25,7 +25,8 @@ def check_data(root: str | Path) -> int:
 
     Returns
     -------
-    0 when the dataset is usable, 1 otherwise (the exit code of the command line).
+    0 when the dataset is usable, 2 otherwise (the exit code of the command line: unusable
+    input, as every command of the kit).
     """
     report = scan(root, decode=True)
     if report.problems or report.dataset is None:
@@ -33,7 +34,7 @@ def check_data(root: str | Path) -> int:
         print(f"dataset {report.root}: {len(problems)} problem(s)")
         for problem in problems:
             print(f"  - {problem}")
-        return 1
+        return 2
     print(_summary(report.dataset, report.infos))
     return 0
 

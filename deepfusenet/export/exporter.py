@@ -15,6 +15,7 @@ run by :func:`deepfusenet.export.run_metadata.info_from_run`), which the runtime
 
 from __future__ import annotations
 
+import math
 import os
 import zipfile
 from collections.abc import Sequence
@@ -371,6 +372,9 @@ def run_export(options: ExportOptions) -> list[Path]:
         raise ValueError(f"--min-agreement must be in [0, 1], got {options.min_agreement}")
     if options.verify_pairs < 1 or options.calibration_pairs < 1:
         raise ValueError("--verify-pairs and --calibration-pairs must be >= 1")
+    if not (math.isfinite(options.tolerance) and options.tolerance > 0):
+        # a NaN tolerance would pass every parity check (no difference is > NaN)
+        raise ValueError(f"--tolerance must be a positive number, got {options.tolerance}")
     model = load_keras_model(options.model)
     run, run_path = load_run(options.model, options.run_json)
     any_size = all(tensor.shape[1] is None for tensor in model.inputs)

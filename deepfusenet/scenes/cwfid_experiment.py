@@ -261,8 +261,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point (module docstring); returns the exit code."""
+    """CLI entry point (module docstring); returns the exit code (2: unusable input, named)."""
     args = build_parser().parse_args(argv)
+    try:
+        return _experiment(args)
+    except ValueError as error:  # SceneError and the readers' errors name the files
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def _experiment(args: argparse.Namespace) -> int:
     work = args.work
     record: dict = {
         "weights": args.weights,

@@ -61,7 +61,7 @@ def test_every_problem_is_printed_including_decode_only_ones(tmp_path, capsys):
         ..., :3
     ]
     cv2.imwrite(str(root / "IRimages/train/pavement/1.png"), colour)  # false colour, no palette
-    assert check_data(root) == 1
+    assert check_data(root) == 2
     out = capsys.readouterr().out
     assert "2 problem(s)" in out
     assert "  - images/val/grass/extra.jpg has no thermal partner IRimages/val/grass/extra.*" in out
@@ -69,7 +69,7 @@ def test_every_problem_is_printed_including_decode_only_ones(tmp_path, capsys):
 
 
 def test_missing_trees_are_reported(tmp_path, capsys):
-    assert check_data(tmp_path) == 1
+    assert check_data(tmp_path) == 2
     out = capsys.readouterr().out
     assert "images/ is missing" in out and "IRimages/ is missing" in out
 
@@ -89,5 +89,5 @@ def test_module_command_line_exit_codes(tmp_path):
     assert ok.returncode == 0, ok.stdout + ok.stderr
     (good / "IRimages/test/grass/0.tif").unlink()
     bad = subprocess.run([*command, str(good)], capture_output=True, text=True, cwd=REPO_ROOT)
-    assert bad.returncode == 1
+    assert bad.returncode == 2
     assert "images/test/grass/0.jpg has no thermal partner" in bad.stdout
