@@ -68,6 +68,7 @@ from deepfusenet.training.run_folder import json_safe
 from preprocessing import indices, metrics, threshold_fit, trf
 from preprocessing.atomic_io import write_json_atomic, write_text_atomic
 from preprocessing.image_io import thermal_to_rgb
+from preprocessing.input_checks import grey_visual_warning
 from preprocessing.registration_file import Registration, load_registered_scene, read_registration
 from preprocessing.scene_io import discover_scenes, load_scene, overlay, write_png
 
@@ -388,9 +389,14 @@ def compare_scenes(
     preds = {m: [] for m in methods}
     seconds = {m: [] for m in methods}
     truths, index_scores, probabilities, trf_other, segment_scores = [], [], [], [], []
+    warnings: dict[str, str] = {}  # frames valid as files but wrong for a method
     for number, scene in enumerate(progress(scenes, len(scenes), "compare", enabled=show_progress)):
         loaded = _load(scene, registration)
         visual, thermal, truth = loaded.visual, loaded.ir, loaded.mask
+        grey = grey_visual_warning(visual)
+        if grey is not None:
+            warnings[scene.name] = f"visual frame {scene.visual}: {grey}"
+            print(f"warning: {warnings[scene.name]}", file=sys.stderr)
         red = visual[:, :, 0]
         truths.append(truth)
         mask, spent = _timed(trf.mndvi_mask, visual, thermal)
@@ -534,6 +540,8 @@ def compare_scenes(
     result.update(methods=table, roc=roc, ordering=ordering)
     if segmenter_check is not None:
         result["segmenter_check"] = segmenter_check
+    if warnings:
+        result["warnings"] = warnings
     write_json_atomic(out / "table.json", json_safe(result, nan_as_text=True), indent=2)
     write_text_atomic(out / "table.md", format_table(result))
     plot_roc(result, out / "roc.png", index_name=index_name)

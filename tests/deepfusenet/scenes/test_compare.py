@@ -320,3 +320,21 @@ def test_registration_aligns_the_ir_frames_for_every_method(tmp_path, capsys):
         for name, registration in (("a", None), ("b", read_registration(reg)))
     ]  # fmt: skip
     assert ious[1] > ious[0] + 0.1, ious
+
+
+def test_a_grey_visual_frame_is_warned_and_recorded_in_table_json(tmp_path, capsys):
+    import cv2
+
+    from preprocessing.image_io import read_visual
+    from preprocessing.scene_io import discover_scenes
+
+    scenes, _ = make_scenes(tmp_path / "scenes", count=2)
+    grey_scene = discover_scenes(scenes)[1]
+    grey = read_visual(grey_scene.visual).mean(axis=2).astype(np.uint8)
+    cv2.imwrite(str(grey_scene.visual), cv2.merge([grey, grey, grey]))
+    out = tmp_path / "out"
+    compare_scenes(low_red_classifier(), scenes, out, window=8, stride=4, n_overlays=0)
+    err = capsys.readouterr().err
+    assert err.count("warning: visual frame") == 1 and str(grey_scene.visual) in err
+    warnings = strict_json(out / "table.json")["warnings"]
+    assert list(warnings) == [grey_scene.name] and "grey (R = G = B)" in warnings[grey_scene.name]
