@@ -72,7 +72,7 @@ def read_corners(path: str | Path, *, drop_invalid_views: bool = False) -> Corne
 def _read_filestorage(path: Path) -> CornerSet:
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as error:
+    except (cv2.error, SystemError) as error:  # a truncated file: SystemError from the binding
         raise CornersError(f"{path}: not a readable OpenCV FileStorage file ({error})") from None
     try:
         if not fs.isOpened():

@@ -11,6 +11,7 @@ lines' own entry points), so the suite pays no interpreter start per case.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import struct
 import zlib
@@ -51,6 +52,35 @@ def bad(tmp_path_factory) -> dict[str, Path]:
         "list.json": b"[1, 2, 3]",
         "missing_keys.json": b'{"method": "mei"}',
         "model.keras": b"not a zip file",
+        "truncated.xml": b'<?xml version="1.0"?>\n<opencv_storage>\n<imageSize>640 4',
+        "no_points.xml": b'<?xml version="1.0"?>\n<opencv_storage>\n<imageSize>640 480'
+        b"</imageSize>\n</opencv_storage>\n",
+        "wrong_shapes.json": json.dumps(
+            {
+                "image_size": [640, 480],
+                "views": [
+                    {
+                        "name": f"{i}.jpg",
+                        "object_points": [[0, 0], [1, 0], [0, 1], [1, 1]],
+                        "image_points": [[1, 2, 3]] * 4,
+                    }
+                    for i in range(3)
+                ],
+            }
+        ).encode(),
+        "nan_points.json": json.dumps(
+            {
+                "image_size": [640, 480],
+                "views": [
+                    {
+                        "name": f"{i}.jpg",
+                        "object_points": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
+                        "image_points": [[float("nan"), 2]] * 4,
+                    }
+                    for i in range(3)
+                ],
+            }
+        ).encode(),
         "model.onnx": b"not an onnx graph",
     }
     paths = {}
@@ -176,6 +206,22 @@ def test_preprocessing_cli_non_utf8_name_is_named(tmp_path):
 
 
 # --- every command: missing, empty, wrong-type inputs and bad numbers ------------------------
+class _AnyPath(dict):
+    """Stands in for the ``bad`` fixture when only the case names are wanted."""
+
+    def __missing__(self, key: str) -> Path:
+        return Path(key)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads files whatever their permissions")
+def test_an_unreadable_frame_is_named(bad, tmp_path, capsys):
+    root = scene_folder(tmp_path / "scenes")
+    (root / "visual" / "s1.png").chmod(0)
+    out = tmp_path / "out"
+    check_refused("preprocessing.__main__", ["--visual", root / "visual", "--ir", root / "ir",
+                  "--out", out, "--quiet"], out, root / "visual" / "s1.png", capsys)  # fmt: skip
+
+
 def _cases(bad: dict[str, Path], tmp: Path) -> dict[str, tuple[str, list, Path, str]]:
     """case: (module, argv, output path, what the error must name)."""
     out, scenes = tmp / "out", tmp / "scenes"  # scenes: made by prepare_scenes
@@ -208,6 +254,18 @@ def _cases(bad: dict[str, Path], tmp: Path) -> dict[str, tuple[str, list, Path, 
         "calibration: corner JSON a list": ("calibration.__main__", ["--corners",
             bad["list.json"], "--method", "mei", "--out", out / "calib.json"], out,
             bad["list.json"]),
+        "calibration: truncated XML": ("calibration.__main__", ["--corners",
+            bad["truncated.xml"], "--method", "mei", "--out", out / "calib.json"], out,
+            bad["truncated.xml"]),
+        "calibration: XML without points": ("calibration.__main__", ["--corners",
+            bad["no_points.xml"], "--method", "mei", "--out", out / "calib.json"], out,
+            bad["no_points.xml"]),
+        "calibration: JSON points of wrong shape": ("calibration.__main__", ["--corners",
+            bad["wrong_shapes.json"], "--method", "mei", "--out", out / "calib.json"], out,
+            bad["wrong_shapes.json"]),
+        "calibration: JSON NaN points": ("calibration.__main__", ["--corners",
+            bad["nan_points.json"], "--method", "dsc", "--out", out / "calib.json"], out,
+            bad["nan_points.json"]),
         "calibration: a folder as corner file": ("calibration.__main__", ["--corners",
             bad["folder.png"], "--method", "mei", "--out", out / "calib.json"], out,
             bad["folder.png"]),
@@ -266,9 +324,7 @@ def _cases(bad: dict[str, Path], tmp: Path) -> dict[str, tuple[str, list, Path, 
     }  # fmt: skip
 
 
-CASE_NAMES = sorted(_cases({k: Path(k) for k in ("empty_dir", "missing", "bad.json",
-    "missing_keys.json", "list.json", "folder.png", "truncated.png", "good.png",
-    "model.keras", "model.onnx")}, Path("/nonexistent-fuzz")))  # fmt: skip
+CASE_NAMES = sorted(_cases(_AnyPath(), Path("/nonexistent-fuzz")))
 
 
 @pytest.mark.parametrize("case", CASE_NAMES)
