@@ -126,6 +126,19 @@ def scene_folder(root: Path, visual: bytes | None = None, ir: bytes | None = Non
     return root
 
 
+def pair_folder(root: Path, broken: bytes) -> Path:
+    """A plants18-layout dataset, two classes, whose visual train/grass/a.png is ``broken``."""
+    frame = np.full((32, 32, 3), 100, np.uint8)
+    for tree in ("images", "IRimages"):
+        for split in ("train", "val", "test"):
+            for label in ("grass", "non_vegetation"):
+                folder = root / tree / split / label
+                folder.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(folder / "a.png"), frame if tree == "images" else frame[:, :, 0])
+    (root / "images" / "train" / "grass" / "a.png").write_bytes(broken)
+    return root
+
+
 def _call(module: str, argv: list[str]) -> int:
     main = importlib.import_module(module).main
     try:
@@ -316,6 +329,13 @@ def _cases(bad: dict[str, Path], tmp: Path) -> dict[str, tuple[str, list, Path, 
         "scene_patches: empty scene folder": ("deepfusenet.scenes.scene_patches", ["--scenes",
             bad["empty_dir"], "--out", out, "--window", "16", "--split-fractions",
             "0.6,0.2,0.2"], out, bad["empty_dir"]),
+        "scene_patches: truncated frame": ("deepfusenet.scenes.scene_patches", ["--scenes",
+            tmp / "reg", "--out", out, "--window", "16", "--split-fractions", "0.6,0.2,0.2"],
+            out, tmp / "reg" / "visual" / "s1.png"),
+        "check_data: truncated image": ("deepfusenet.data.check_data", ["--data", tmp / "pairs"],
+            out, "images/train/grass/a.png"),  # relative to the dataset named
+        "train --check-data: truncated image": ("train", ["--check-data", "--data",
+            tmp / "pairs"], out, "images/train/grass/a.png"),  # relative to the dataset named
         "scene_patches: window 0": ("deepfusenet.scenes.scene_patches", ["--scenes", scenes,
             "--out", out, "--window", "0", "--split-fractions", "0.6,0.2,0.2"], out,
             "--window"),
@@ -331,5 +351,6 @@ CASE_NAMES = sorted(_cases(_AnyPath(), Path("/nonexistent-fuzz")))
 def test_every_command_refuses_bad_input_with_exit_2(case, bad, tmp_path, capsys):
     scene_folder(tmp_path / "scenes")
     scene_folder(tmp_path / "reg", visual=bad["truncated.png"].read_bytes())
+    pair_folder(tmp_path / "pairs", bad["truncated.png"].read_bytes())
     module, argv, out, named = _cases(bad, tmp_path)[case]
     check_refused(module, argv, out, named, capsys)
