@@ -14,6 +14,9 @@ seeds (the shuffle order) and the layers' seed generators (dropout) set from tha
 file keeps weights and optimizer state but not the seed generators' states, and a resumed process
 starts with fresh global seeds, so without this a resumed run would shuffle and drop out
 differently from an uninterrupted one; with it, the two give the same metrics (deterministic ops).
+The segment stage passes no seed: its input is one endless stream of random crops, which a
+resumed run draws anew (seed + 1000 x epochs done), so after a kill its later epochs see other
+crops than an uninterrupted run's; weights, optimizer state and history still resume exactly.
 """
 
 from __future__ import annotations
