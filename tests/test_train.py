@@ -349,12 +349,8 @@ def test_a_checkpoint_record_without_its_model_file_stops_the_run(tiny_sample, t
 
 
 KILL_CASES = {
-    # stage: (options, the checkpoint record watched, the histories that must be complete)
-    "bottleneck": (
-        ["--stages", "bottleneck", "--image-size", "32", "--batch-size", "2", "--epochs", "12"],
-        "bottleneck_visual",
-        {"bottleneck_visual": "loss", "bottleneck_thermal": "loss"},
-    ),  # fmt: skip
+    # stage: (options, the checkpoint record watched, the histories that must be complete);
+    # the patch stages are killed in one run, test_kill_9_in_every_patch_stage_...
     "segment": (
         [*SEGMENT_TINY[:4], "--segment-epochs", "6", *SEGMENT_TINY[6:]],
         "segmenter",
@@ -427,17 +423,16 @@ def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, s
 
 
 # epochs of the models killed (one per stage) and of the others, which only need to exist
-PATCH_KILL_EPOCHS = {"bottleneck": 1, "autoencoder": 4, "safe-cnn": 1, "finetune": 4, "fuse": 4}
+# (the bottleneck's epochs are the quickest: more of them, so that the kill lands mid-stage)
+PATCH_KILL_EPOCHS = {"bottleneck": 8, "autoencoder": 4, "safe-cnn": 1, "finetune": 4, "fuse": 4}
 # stage: the checkpoint record watched before the SIGKILL
-PATCH_KILL_TARGETS = {"autoencoder": "autoencoder_visual", "finetune": "finetune_visual",
-                      "fuse": "fusion_head"}  # fmt: skip
+PATCH_KILL_TARGETS = {"bottleneck": "bottleneck_visual", "autoencoder": "autoencoder_visual",
+                      "finetune": "finetune_visual", "fuse": "fusion_head"}  # fmt: skip
 
 
 @pytest.mark.slow
-def test_kill_9_in_autoencoder_finetune_and_fuse_then_resume_equals_an_uninterrupted_run(
-    tiny_sample, tmp_path
-):
-    """SIGKILL in each of the three stages in turn, ``--resume --out RUN`` alone after each.
+def test_kill_9_in_every_patch_stage_then_resume_equals_an_uninterrupted_run(tiny_sample, tmp_path):
+    """SIGKILL in each patch stage in turn, ``--resume --out RUN`` alone after each.
 
     The resumed run keeps every finished epoch and, in deterministic mode (the default), ends
     with the metrics and histories of the same command run without interruption: every random
@@ -456,7 +451,9 @@ def test_kill_9_in_autoencoder_finetune_and_fuse_then_resume_equals_an_uninterru
         done = _kill_9_after_first_epoch(command, env, record)
         assert 1 <= done < PATCH_KILL_EPOCHS[stage], stage  # killed mid-stage
         assert not (killed / f"{watched}.keras").exists()
-        assert stage not in json.loads((killed / "state.json").read_text())["completed_stages"]
+        state = killed / "state.json"  # written once a first stage has finished
+        finished = json.loads(state.read_text())["completed_stages"] if state.is_file() else []
+        assert stage not in finished
         command = resume
     resumed = subprocess.run(resume, env=env, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
@@ -465,7 +462,8 @@ def test_kill_9_in_autoencoder_finetune_and_fuse_then_resume_equals_an_uninterru
     state = json.loads((killed / "state.json").read_text())
     assert state["completed_stages"] == ["bottleneck", "autoencoder", "finetune", "fuse"]
     history = json.loads((killed / "history.json").read_text())
-    for name, stage in (("autoencoder_visual", "autoencoder"), ("autoencoder_thermal",
+    for name, stage in (("bottleneck_visual", "bottleneck"), ("bottleneck_thermal",
+                        "bottleneck"), ("autoencoder_visual", "autoencoder"), ("autoencoder_thermal",
                         "autoencoder"), ("finetune_visual", "finetune"), ("finetune_thermal",
                         "finetune"), ("deepfusenet", "fuse")):  # fmt: skip
         assert len(history[name]["loss"]) == PATCH_KILL_EPOCHS[stage], name
