@@ -162,9 +162,12 @@ def test_cli_thermal_thesis_grows_from_a_seed_in_the_band_or_says_why_not(tmp_pa
         "--visual", str(root / "visual"), "--ir", str(root / "ir"), "--masks", str(root / "masks"),
         "--max-histograms", "0", "--methods", "thermal_thesis", "--time-of-day", "day",
     ]  # fmt: skip
-    # Three grey levels only: the band (between the triangle and Otsu thresholds) holds no pixel.
-    assert main([*arguments, "--out", str(tmp_path / "flat")]) == 2
+    # Three grey levels only: the band (between the triangle and Otsu thresholds) holds no pixel;
+    # the frame is skipped with its reason (exit 1), like any frame a method cannot decide.
+    assert main([*arguments, "--out", str(tmp_path / "flat")]) == 1
     assert "thermal_thesis on scene 's0'" in capsys.readouterr().err
+    failed = json.loads((tmp_path / "flat" / "thresholds.json").read_text())["failed_frames"]
+    assert "thermal_thesis on scene 's0'" in failed["s0"]
     # Ground warming from 110 to 200 across the frame: the band now holds ground pixels.
     thermal = np.tile(np.linspace(110, 200, 64), (48, 1)).astype(np.uint8)
     thermal[:6] = 20
@@ -176,3 +179,58 @@ def test_cli_thermal_thesis_grows_from_a_seed_in_the_band_or_says_why_not(tmp_pa
     assert set(np.unique(mask)) == {0, 255}
     recorded = json.loads((out / "thresholds.json").read_text())["images"]["s0"]["thermal_thesis"]
     assert recorded["T1"] <= recorded["T2"]
+
+
+def _args(root, out, *extra):
+    return ["--visual", str(root / "visual"), "--ir", str(root / "ir"), "--masks",
+            str(root / "masks"), "--out", str(out), "--quiet", *extra]  # fmt: skip
+
+
+def test_a_frame_auto_cannot_decide_is_skipped_and_the_others_finished(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=3)
+    # s1 is green all over: the excess-green cue covers every pixel, day or night is undecidable
+    cv2.imwrite(str(root / "visual" / "s1.png"), np.full((48, 64, 3), (30, 120, 30), np.uint8))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "auto")) == 1
+    err = capsys.readouterr().err
+    assert "frame 's1' skipped" in err and str(root / "visual" / "s1.png") in err
+    assert "cannot infer day/night" in err and "1 frame(s) failed" in err
+    for name in ("s0", "s2"):
+        assert (out / "masks" / "trf" / f"{name}.png").is_file()
+    assert not (out / "masks" / "trf" / "s1.png").exists()
+    thresholds = json.loads((out / "thresholds.json").read_text())
+    assert set(thresholds["images"]) == {"s0", "s2"} and thresholds["n_images"] == 2
+    assert "cannot infer day/night" in thresholds["failed_frames"]["s1"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["methods"]["trf"]["per_image"]) == {"s0", "s2"}
+    assert list(metrics["failed_frames"]) == ["s1"]
+
+
+def test_a_grey_visual_frame_given_to_mndvi_is_warned_and_recorded(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=2)
+    grey = cv2.cvtColor(cv2.imread(str(root / "visual" / "s0.png")), cv2.COLOR_BGR2GRAY)
+    cv2.imwrite(str(root / "visual" / "s0.png"), cv2.merge([grey, grey, grey]))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "day")) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: visual frame") == 1
+    assert str(root / "visual" / "s0.png") in err and "grey (R = G = B)" in err
+    images = json.loads((out / "thresholds.json").read_text())["images"]
+    assert "grey level instead of the red band" in images["s0"]["warnings"][0]
+    assert "warnings" not in images["s1"]
+    # without MNDVI among the methods nothing is said
+    capsys.readouterr()
+    assert main(_args(root, tmp_path / "thermal", "--time-of-day", "day", "--methods",
+                      "thermal")) == 0  # fmt: skip
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_a_colour_photograph_given_as_thermal_is_refused_naming_it(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=2)
+    photo = root / "ir" / "s1.png"
+    cv2.imwrite(str(photo), cv2.resize(cv2.imread(str(root / "visual" / "s1.png")), (64, 48)))
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "day")) == 2
+    err = capsys.readouterr().err
+    assert str(photo) in err and "colour photograph" in err
+    assert not out.exists()  # s0's masks, written before s1 was read, are removed again
