@@ -644,13 +644,14 @@ class Training:
             features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
         )
         probes["weights"] = self.weights_label
-        probes["seconds"] = time.perf_counter() - started
         self.metrics["linear_probe"] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
-        self.run.update_json("timing.json", {"linear_probe": probes["seconds"]})
+        # its time goes to timing.json only: metrics.json is equal between equal runs
+        seconds = time.perf_counter() - started
+        self.run.update_json("timing.json", {"linear_probe": seconds})
         for line in summary_lines(self.metrics)[: len(STREAMS) + 1]:
             self.log(line)
-        self.log(f"linear probe: finished in {probes['seconds']:.1f} s")
+        self.log(f"linear probe: finished in {seconds:.1f} s")
         keras.utils.set_random_seed(int(self.config.seed))
 
     # ----------------------------------------------------------------------------- stages

@@ -183,7 +183,8 @@ def test_every_run_records_the_probe_and_prints_it_beside_the_stage(tiny_sample,
         assert result["vegetation_tpr"] * 3 == pytest.approx(round(result["vegetation_tpr"] * 3))
         assert result["vegetation_fpr"] in (0.0, 1.0)
     timing = json.loads((tmp_path / "run" / "timing.json").read_text())
-    assert timing["linear_probe"] == pytest.approx(probes["seconds"]) and timing["linear_probe"] > 0
+    # the probe's time is in timing.json, not in metrics.json (equal runs give equal metrics)
+    assert "seconds" not in probes and 0 < timing["linear_probe"] < timing["total_seconds"]
     text = "\n".join(lines)
     assert "  linear probe concatenated " in text
     stage_line = next(line for line in lines if line.startswith("  bottleneck_visual: test"))
