@@ -35,6 +35,7 @@ import keras  # noqa: E402
 import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 import onnxruntime  # noqa: E402
+from alternating_rounds import interleaved_seconds  # noqa: E402
 
 from deepfusenet.data.dataset import discover  # noqa: E402
 from deepfusenet.export import onnx_export, quantize  # noqa: E402
@@ -95,28 +96,6 @@ def matmul_runners() -> dict:
         proto.SerializeToString(), providers=["CPUExecutionProvider"]
     )
     return {"numpy_matmul": lambda: a @ b, "ort_matmul": lambda: session.run(None, {"a": a})}
-
-
-def interleaved_seconds(runners: dict, min_seconds: float) -> dict[str, float]:
-    """Median seconds per call of each runner, timed in alternating rounds (fair under a
-    varying machine load).
-
-    Each runner is called once to warm up, then all are called in turn, round after round, until
-    ``min_seconds`` per runner and 3 rounds have passed; the median call of each is reported.
-    """
-    for run in runners.values():
-        run()
-    times: dict[str, list[float]] = {name: [] for name in runners}
-    start = time.perf_counter()
-    while (
-        time.perf_counter() - start < min_seconds * len(runners)
-        or min(map(len, times.values())) < 3
-    ):
-        for name, run in runners.items():
-            tick = time.perf_counter()
-            run()
-            times[name].append(time.perf_counter() - tick)
-    return {name: float(np.median(values)) for name, values in times.items()}
 
 
 def tile(feeds: dict[str, np.ndarray], batch_size: int) -> dict[str, np.ndarray]:
