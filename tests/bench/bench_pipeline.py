@@ -1,11 +1,17 @@
 """Benchmark: the paired tf.data pipeline against the model's training step, and its memory.
 
-Run: ``python tests/bench/bench_pipeline.py`` (about 3-5 minutes on 2 CPU cores; opt-in, not
-collected by pytest). It prints, all measured in this run:
+Run: ``python tests/bench/bench_pipeline.py [--image-size 224] [--steps 20] [--rounds 3]``
+(opt-in, not collected by pytest; at 224 x 224 the training rounds alone take about 5 minutes on
+2 idle CPU cores, a quarter of that at ``--image-size 112``). It prints, all measured in this run:
 
-1. pipeline throughput at 224 x 224 with the thesis augmentation (pairs/s) against the training
-   rate (``fit``) of a VGG16 (``weights=None``, block 5 + a dense head trainable, batch 16) on a
-   batch held in memory, and the same model fed by the pipeline (the end-to-end slowdown);
+1. pipeline throughput with the thesis augmentation (pairs/s) against the training rate
+   (``fit``) of a VGG16 (``weights=None``, block 5 + a dense head trainable, batch 16) on a
+   batch held in memory, and the same model fed by the pipeline (the end-to-end slowdown). Each
+   training measurement is one ``fit`` of ``--steps`` (>= 20) steps; in-memory and pipeline-fed
+   fits alternate, round after round (A, B, A, B, ...), so that a change of the shared machine's
+   load hits both, and the per-round ratios are printed beside the ratio of the medians. The
+   pipeline alone is timed likewise, with and without augmentation alternated (a fresh iterator
+   per round, as each ``fit`` makes);
 2. memory (added while loading, and peak RSS) of a process that streams one epoch of 200 and
    of 2000 pairs through the pipeline, against a process that loads the same pairs the
    dissertation's way (every image into one float64 array per stream), one subprocess each.
@@ -30,8 +36,12 @@ sys.path.insert(0, str(REPO_ROOT))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from alternating_rounds import RoundTimes, describe_ratio, time_alternating  # noqa: E402
 
 CLASSES = ("grass", "non_vegetation", "trees", "vegetation")
+#: Fewest training steps per timed ``fit``: over fewer, per-call overhead and noise decide the ratio.
+MIN_TRAINING_STEPS = 20
+BATCH = 16
 
 
 def generate(root: Path, n_pairs: int, size: int, seed: int = 0) -> None:
@@ -133,32 +143,43 @@ def available_mb() -> float:
     return float("inf")
 
 
-def timed(run, items: int) -> dict:
-    """Run ``run()``; items per wall second, and CPU seconds (all threads) per item.
+def rates(times: RoundTimes, items: int) -> dict:
+    """Items per wall second of the median round, and CPU seconds (all threads) per item.
 
     On a shared machine the wall-clock rate depends on the other jobs; CPU seconds per item say
     what the work itself costs.
     """
-    wall, cpu = time.perf_counter(), time.process_time()
-    run()
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    return {"rate": items / wall, "cpu_per_item": cpu / items}
+    return {
+        "rate": items / times.median_wall_s,
+        "cpu_per_item": times.median_cpu_s / items,
+        "times": times,
+    }
 
 
-def pipeline_rate(pairs, size: int, batches: int, augment: bool) -> dict:
+def pipeline_rates(pairs, size: int, batches: int, rounds: int) -> dict:
+    """Pairs/s of the paired pipeline with and without augmentation, alternated per round."""
     from deepfusenet.data.pipeline import make_paired_dataset
 
-    dataset = make_paired_dataset(
-        pairs, size, 16, shuffle=True, augment=augment, seed=1, repeat=True
-    )
-    iterator = iter(dataset)
-    next(iterator)  # warm-up: graph tracing, thread pools
+    datasets = {
+        augment: make_paired_dataset(
+            pairs, size, BATCH, shuffle=True, augment=augment, seed=1, repeat=True
+        )
+        for augment in (True, False)
+    }
 
-    def consume() -> None:
-        for _ in range(batches):
+    def consume(dataset, count: int) -> None:
+        iterator = iter(dataset)  # a fresh one per round: no batches prefetched between rounds
+        for _ in range(count):
             next(iterator)
 
-    return timed(consume, 16 * batches)
+    times = time_alternating(
+        {augment: (lambda d=dataset: consume(d, batches)) for augment, dataset in datasets.items()},
+        min_rounds=rounds,
+        warm_up={
+            augment: (lambda d=dataset: consume(d, 1)) for augment, dataset in datasets.items()
+        },
+    )
+    return {augment: rates(value, BATCH * batches) for augment, value in times.items()}
 
 
 def build_vgg16(size: int):
@@ -179,34 +200,50 @@ def build_vgg16(size: int):
     return model
 
 
-def training_rates(pairs, size: int, steps: int) -> dict:
-    """Samples/s of ``fit`` on one batch held in memory, and of ``fit`` fed by the pipeline."""
+def training_rates(pairs, size: int, steps: int, rounds: int) -> dict:
+    """Samples/s of ``fit`` on one batch held in memory, and of ``fit`` fed by the pipeline,
+    ``steps`` steps per ``fit``, the two alternated for ``rounds`` rounds."""
     import tensorflow as tf
 
     from deepfusenet.data.pipeline import make_paired_dataset
 
     model = build_vgg16(size)
     rng = np.random.default_rng(0)
-    x = rng.uniform(0, 255, (16, size, size, 3)).astype(np.float32)
-    y = rng.integers(0, len(CLASSES), 16).astype(np.int32)
-    streamed = make_paired_dataset(pairs, size, 16, shuffle=True, augment=True, seed=2, repeat=True)
+    x = rng.uniform(0, 255, (BATCH, size, size, 3)).astype(np.float32)
+    y = rng.integers(0, len(CLASSES), BATCH).astype(np.int32)
+    streamed = make_paired_dataset(
+        pairs, size, BATCH, shuffle=True, augment=True, seed=2, repeat=True
+    )
     streamed = streamed.map(lambda inputs, label: (inputs["visual"], label))
-    constant = tf.data.Dataset.from_tensors((x, y)).repeat()
-    rates = {}
-    for name, dataset in (("in_memory", constant), ("pipeline", streamed)):
-        model.fit(dataset, steps_per_epoch=1, epochs=1, verbose=0)  # warm-up: tracing, iterator
-        rates[name] = timed(
-            lambda d=dataset: model.fit(d, steps_per_epoch=steps, epochs=1, verbose=0), 16 * steps
-        )
-    return rates
+    datasets = {"in_memory": tf.data.Dataset.from_tensors((x, y)).repeat(), "pipeline": streamed}
+
+    def fit(dataset, count: int) -> None:
+        # (shuffle=False: the pipeline shuffles itself; Keras warns that it ignores True)
+        model.fit(dataset, steps_per_epoch=count, epochs=1, verbose=0, shuffle=False)
+
+    times = time_alternating(
+        {name: (lambda d=dataset: fit(d, steps)) for name, dataset in datasets.items()},
+        min_rounds=rounds,
+        warm_up={name: (lambda d=dataset: fit(d, 1)) for name, dataset in datasets.items()},
+    )
+    return {name: rates(value, BATCH * steps) for name, value in times.items()}
 
 
-def report_throughput(pairs, size: int, steps: int, batches: int) -> None:
+def report_throughput(pairs, size: int, steps: int, batches: int, rounds: int) -> None:
+    pipeline_only = pipeline_rates(pairs, size, batches, rounds)
+    print(
+        f"pipeline: {batches} batches of {BATCH} per round, augmented and plain alternated, "
+        f"{rounds} rounds"
+    )
     measures = {
-        "pipeline, thesis augmentation (pairs)": pipeline_rate(pairs, size, batches, augment=True),
-        "pipeline, no augmentation (pairs)": pipeline_rate(pairs, size, batches, augment=False),
+        "pipeline, thesis augmentation (pairs)": pipeline_only[True],
+        "pipeline, no augmentation (pairs)": pipeline_only[False],
     }
-    training = training_rates(pairs, size, steps)
+    training = training_rates(pairs, size, steps, rounds)
+    print(
+        f"training: {steps} steps of {BATCH} per fit, in-memory and pipeline-fed alternated, "
+        f"{rounds} rounds (load average {os.getloadavg()[0]:.1f})"
+    )
     measures["VGG16 training, batch in memory (samples)"] = training["in_memory"]
     measures["VGG16 training, fed by the pipeline (samples)"] = training["pipeline"]
     for name, measure in measures.items():
@@ -223,9 +260,12 @@ def report_throughput(pairs, size: int, steps: int, batches: int) -> None:
     )
     print("  (a two-stream DeepFuseNet runs two VGG16 passes per pair: about twice this headroom)")
     fed = training["pipeline"]
+    # rate ratio = time ratio inverted: from-memory seconds over pipeline-fed seconds, per round
+    wall = describe_ratio(model["times"].wall_s, fed["times"].wall_s)
+    cpu = describe_ratio(fed["times"].cpu_s, model["times"].cpu_s)
     print(
-        f"training fed by the pipeline / from memory: wall rate {fed['rate'] / model['rate']:.2f}, "
-        f"CPU per sample {fed['cpu_per_item'] / model['cpu_per_item']:.2f} (1.0: no cost)"
+        f"training fed by the pipeline / from memory: wall rate {wall}, CPU per sample {cpu} "
+        "(1.0: no cost)"
     )
 
 
@@ -270,11 +310,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs=2, default=(200, 2000), help="pairs, two sizes")
     parser.add_argument("--image-size", type=int, default=224)
-    parser.add_argument("--steps", type=int, default=2, help="timed training steps per measure")
-    parser.add_argument("--batches", type=int, default=20, help="timed pipeline batches of 16")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=MIN_TRAINING_STEPS,
+        help=f"training steps per timed fit (>= {MIN_TRAINING_STEPS})",
+    )
+    parser.add_argument("--batches", type=int, default=20, help="pipeline batches of 16 per round")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds per comparison")
     args = parser.parse_args()
+    if args.steps < MIN_TRAINING_STEPS:
+        parser.error(
+            f"--steps {args.steps}: time at least {MIN_TRAINING_STEPS} training steps per fit, "
+            "or the ratio is within the noise of one call"
+        )
+    if args.rounds < 1 or args.batches < 1:
+        parser.error(f"--rounds and --batches must be >= 1, got {args.rounds}, {args.batches}")
     small, large = args.sizes
-    print(f"# bench_pipeline: {args.image_size} px, batch 16, {os.cpu_count()} CPU cores")
+    print(
+        f"# bench_pipeline: {args.image_size} px, batch {BATCH}, {os.cpu_count()} CPU cores, "
+        f"load average (1, 5, 15 min) {os.getloadavg()}"
+    )
     with tempfile.TemporaryDirectory(prefix="bench_pipeline_") as tmp:
         root = Path(tmp)
         start = time.perf_counter()
@@ -285,8 +341,8 @@ def main() -> None:
         start = time.perf_counter()
         pairs = discover(root).splits["train"]
         print(f"discover (headers only): {len(pairs)} pairs in {time.perf_counter() - start:.1f} s")
-        print("\n## 1. throughput (one after the other, same process)")
-        report_throughput(pairs, args.image_size, args.steps, args.batches)
+        print("\n## 1. throughput (alternating rounds, same process)")
+        report_throughput(pairs, args.image_size, args.steps, args.batches, args.rounds)
         print("\n## 2. memory, one subprocess each (TensorFlow imported in every one)")
         report_memory(root, small, large, args.image_size)
 
