@@ -5,12 +5,17 @@
 Prints, all at 224 x 224 and batch 16 unless told otherwise:
 
 1. bf16 (Keras ``mixed_bfloat16``) against fp32: VGG16 conv-base forward (inference) and a
-   training step with only the last block + head trainable (the fine-tuning stage's set-up);
+   training step with only the last block + head trainable (the fine-tuning stage's set-up).
+   Both precisions' models are built first; each measurement then alternates an fp32 call and
+   a bf16 call, round after round (``--steps`` rounds after one untimed call each), so that a
+   change of the shared machine's load hits both; the medians' ratio is printed with the range
+   of the per-round ratios;
 2. fine-tuning from cached freeze-boundary features (the kit's way: block 5 + head per step, the
    frozen prefix run once per cached augmented copy) against running the whole stream model
    every step, per epoch of the sample's 64 training pairs;
-3. the GFLOP/s those runs reach beside a large matmul's GFLOP/s measured in the same run, right
-   after the model in the same precision (the machine is shared: load changes minute to minute);
+3. the GFLOP/s those runs reach beside a large matmul's GFLOP/s measured in the same run (fp32
+   and bf16, as ``tf.matmul`` and as a 1x1 convolution, the four alternated in rounds of their
+   own; the machine is shared: load changes minute to minute);
 4. this process's peak resident memory.
 
 Every figure comes from timings taken in this run; nothing is compared with stored numbers.
@@ -22,7 +27,6 @@ import argparse
 import os
 import resource
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
@@ -31,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import keras  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
+from alternating_rounds import describe_ratio, time_alternating  # noqa: E402
 
 from deepfusenet.models.backbone import (  # noqa: E402
     build_conv_base,
@@ -44,6 +49,8 @@ from deepfusenet.models.finetune import build_stream_model, build_trainer, compi
 SIZE = 224
 N_CLASSES = 4
 TRAIN_PAIRS = 64  # the sample's training split
+PRECISIONS = ("fp32", "bf16")
+MATMUL_SIZE = 4096
 
 
 def vgg16_conv_flops(size: int, first_block: int = 1) -> float:
@@ -64,39 +71,30 @@ def head_flops(size: int) -> float:
     return 2.0 * (side * side * 512 * 256 + 256 * N_CLASSES)
 
 
-def timed(function, repeats: int) -> float:
-    """Median seconds of ``function()`` over ``repeats`` calls after one warm-up call."""
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
-def matmul_gflops(dtype, n: int = 4096, repeats: int = 3) -> float:
-    """GFLOP/s of an n x n by n x n ``tf.matmul`` in ``dtype`` (the product is summed in-graph,
-    so no n x n copy to NumPy is timed)."""
+def matmul_runner(dtype, n: int = MATMUL_SIZE):
+    """An n x n by n x n ``tf.matmul`` in ``dtype`` (2 n^3 FLOP per call; the product is summed
+    in-graph, so no n x n copy to NumPy is timed)."""
     a = tf.cast(tf.random.normal((n, n), dtype=tf.float32), dtype)
     b = tf.cast(tf.random.normal((n, n), dtype=tf.float32), dtype)
     matmul = tf.function(lambda: tf.reduce_sum(tf.cast(tf.matmul(a, b), tf.float32)))
-    seconds = timed(lambda: matmul().numpy(), repeats)
-    return 2.0 * n**3 / seconds / 1e9
+    return lambda: matmul().numpy()
 
 
-def matmul_as_conv_gflops(dtype, n: int = 4096, repeats: int = 3) -> float:
+def matmul_as_conv_runner(dtype, n: int = MATMUL_SIZE):
     """The same n^3 multiply-adds as a 1x1 convolution (64 x 64 pixels x n -> n channels): the
     oneDNN convolution path the VGG layers take (AMX tiles for bfloat16)."""
     side = int(round(np.sqrt(n)))
     x = tf.cast(tf.random.normal((1, side, side, n), dtype=tf.float32), dtype)
     w = tf.cast(tf.random.normal((1, 1, n, n), dtype=tf.float32), dtype)
     conv = tf.function(lambda: tf.reduce_sum(tf.cast(tf.nn.conv2d(x, w, 1, "VALID"), tf.float32)))
-    seconds = timed(lambda: conv().numpy(), repeats)
-    return 2.0 * side * side * n * n / seconds / 1e9
+    return lambda: conv().numpy()
 
 
-def build(precision: str, weights: str):
+def build(precision: str, weights: str) -> dict[str, keras.Model]:
+    """One precision's models, sharing one VGG16 base: the whole stream model (``stream``), the
+    frozen prefix on raw pixels (``raw_prefix``), the block-5 + head trainer on cached boundary
+    features (``trainer``) and the conv-base forward (``base_forward``). Leaves the global dtype
+    policy at ``precision``'s; each layer keeps the policy it was built under."""
     keras.mixed_precision.set_dtype_policy("mixed_bfloat16" if precision == "bf16" else "float32")
     base = build_conv_base("vgg16", "visual", SIZE, weights=weights)
     freeze_lower_layers(base, "vgg16")
@@ -109,14 +107,21 @@ def build(precision: str, weights: str):
     raw = keras.Input((SIZE, SIZE, 3), name="visual")
     raw_prefix = keras.Model(raw, prefix(caffe_preprocess_layer("visual_caffe_preprocess")(raw)))
     trainer = compile_trainer(build_trainer(last_block, stream, "visual"))
-    return stream, raw_prefix, trainer, build_feature_extractor(base, "visual")
+    return {
+        "stream": stream,
+        "raw_prefix": raw_prefix,
+        "trainer": trainer,
+        "base_forward": build_feature_extractor(base, "visual"),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="none", help="none or a VGG16 weights file")
     parser.add_argument("--batch-size", type=int, default=16)
-    parser.add_argument("--steps", type=int, default=3, help="timed repeats per measurement")
+    parser.add_argument(
+        "--steps", type=int, default=3, help="alternating fp32 / bf16 rounds per measurement"
+    )
     args = parser.parse_args(argv)
     batch, repeats = args.batch_size, args.steps
     rng = np.random.default_rng(0)
@@ -125,40 +130,63 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_training: VGG16 at {SIZE}x{SIZE}, batch {batch}, weights {args.weights}, "
           f"{os.cpu_count()} CPUs, TF {tf.__version__}, Keras {keras.__version__}")  # fmt: skip
 
-    results = {}
-    for precision in ("fp32", "bf16"):
-        stream, raw_prefix, trainer, base_forward = build(precision, args.weights)
-        forward = timed(lambda m=base_forward: m.predict_on_batch(images), repeats)
-        full_step = timed(lambda m=stream: m.train_on_batch(images, labels), repeats)
-        boundary = np.asarray(raw_prefix.predict_on_batch(images), dtype=np.float32)
-        prefix_time = timed(lambda m=raw_prefix: m.predict_on_batch(images), repeats)
-        cached_step = timed(lambda m=trainer, b=boundary: m.train_on_batch(b, labels), repeats)
-        results[precision] = {
-            "matmul_gflops": matmul_gflops(tf.float32 if precision == "fp32" else tf.bfloat16),
-            "conv_matmul_gflops": matmul_as_conv_gflops(
-                tf.float32 if precision == "fp32" else tf.bfloat16
-            ),
-            "forward": forward,
-            "full_step": full_step,
-            "prefix": prefix_time,
-            "cached_step": cached_step,
-        }
-        print(
-            f"  {precision}: conv-base forward {batch / forward:6.1f} img/s | train step, whole "
-            f"stream model (block5+head trainable) {batch / full_step:6.1f} img/s | train step "
-            f"on cached boundary features {batch / cached_step:6.1f} img/s | frozen prefix "
-            f"{batch / prefix_time:6.1f} img/s"
-        )
+    models = {precision: build(precision, args.weights) for precision in PRECISIONS}
     keras.mixed_precision.set_dtype_policy("float32")
-    fp32, bf16 = results["fp32"], results["bf16"]
-    print("1. bf16 / fp32 throughput:")
-    print(f"   inference (conv-base forward)      {fp32['forward'] / bf16['forward']:.2f}x")
-    print(f"   training step (last block + head)  {fp32['full_step'] / bf16['full_step']:.2f}x")
-    print(f"   cached-feature training step       {fp32['cached_step'] / bf16['cached_step']:.2f}x")
+    boundaries = {
+        precision: np.asarray(
+            models[precision]["raw_prefix"].predict_on_batch(images), dtype=np.float32
+        )
+        for precision in PRECISIONS
+    }
+    measurements = {
+        "forward": lambda p: models[p]["base_forward"].predict_on_batch(images),
+        "full_step": lambda p: models[p]["stream"].train_on_batch(images, labels),
+        "prefix": lambda p: models[p]["raw_prefix"].predict_on_batch(images),
+        "cached_step": lambda p: models[p]["trainer"].train_on_batch(boundaries[p], labels),
+    }
+    results = {precision: {} for precision in PRECISIONS}
+    ratios = {}
+    for kind, call in measurements.items():
+        times = time_alternating(
+            {precision: (lambda p=precision, c=call: c(p)) for precision in PRECISIONS},
+            min_rounds=repeats,
+        )
+        for precision in PRECISIONS:
+            results[precision][kind] = times[precision].median_wall_s
+        ratios[kind] = describe_ratio(times["fp32"].wall_s, times["bf16"].wall_s)
+    dtypes = {"fp32": tf.float32, "bf16": tf.bfloat16}
+    peaks = time_alternating(
+        {
+            **{(p, "matmul"): matmul_runner(dtypes[p]) for p in PRECISIONS},
+            **{(p, "conv"): matmul_as_conv_runner(dtypes[p]) for p in PRECISIONS},
+        },
+        min_rounds=repeats,
+    )
+    side = int(round(np.sqrt(MATMUL_SIZE)))
+    for precision in PRECISIONS:
+        r = results[precision]
+        r["matmul_gflops"] = 2.0 * MATMUL_SIZE**3 / peaks[precision, "matmul"].median_wall_s / 1e9
+        r["conv_matmul_gflops"] = (
+            2.0 * side * side * MATMUL_SIZE**2 / peaks[precision, "conv"].median_wall_s / 1e9
+        )
+        print(
+            f"  {precision}: conv-base forward {batch / r['forward']:6.1f} img/s | train step, "
+            f"whole stream model (block5+head trainable) {batch / r['full_step']:6.1f} img/s | "
+            f"train step on cached boundary features {batch / r['cached_step']:6.1f} img/s | "
+            f"frozen prefix {batch / r['prefix']:6.1f} img/s"
+        )
+    print(
+        f"1. bf16 / fp32 throughput ({repeats} alternating rounds, median; load average "
+        f"{os.getloadavg()[0]:.1f}):"
+    )
+    print(f"   inference (conv-base forward)      {ratios['forward']}")
+    print(f"   training step (last block + head)  {ratios['full_step']}")
+    print(f"   cached-feature training step       {ratios['cached_step']}")
+    print(f"   frozen prefix (inference)          {ratios['prefix']}")
 
     print(f"2. cached-prefix fine-tuning vs whole network, per epoch of {TRAIN_PAIRS} pairs:")
     steps = TRAIN_PAIRS / batch
-    for precision in ("fp32", "bf16"):
+    for precision in PRECISIONS:
         r = results[precision]
         whole = steps * r["full_step"]
         cached = steps * r["cached_step"]
@@ -180,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     forward_flops = vgg16_conv_flops(SIZE) * batch
     prefix_flops = (vgg16_conv_flops(SIZE) - vgg16_conv_flops(SIZE, first_block=5)) * batch
     trained_flops = (vgg16_conv_flops(SIZE, first_block=5) + head_flops(SIZE)) * batch
-    for precision in ("fp32", "bf16"):
+    for precision in PRECISIONS:
         r = results[precision]
         peak = max(r["matmul_gflops"], r["conv_matmul_gflops"])
         rates = {
@@ -190,8 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         }
         text = ", ".join(f"{k} {v:.0f} ({100 * v / peak:.0f}%)" for k, v in rates.items())
         print(f"   {precision}: 4096^3 multiply-adds as tf.matmul {r['matmul_gflops']:.0f} GFLOP/s, "
-              f"as a 1x1 conv {r['conv_matmul_gflops']:.0f} GFLOP/s (timed right after the "
-              f"model); {text} of the larger")  # fmt: skip
+              f"as a 1x1 conv {r['conv_matmul_gflops']:.0f} GFLOP/s (alternating rounds, "
+              f"same run); {text} of the larger")  # fmt: skip
 
     peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"4. peak RSS of this benchmark process: {peak_rss:.0f} MB "
