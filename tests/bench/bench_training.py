@@ -6,16 +6,17 @@ Prints, all at 224 x 224 and batch 16 unless told otherwise:
 
 1. bf16 (Keras ``mixed_bfloat16``) against fp32: VGG16 conv-base forward (inference) and a
    training step with only the last block + head trainable (the fine-tuning stage's set-up).
-   Both precisions' models are built first; each measurement then alternates an fp32 call and
-   a bf16 call, round after round (``--steps`` rounds after one untimed call each), so that a
-   change of the shared machine's load hits both; the medians' ratio is printed with the range
-   of the per-round ratios;
+   Both precisions' models are built first; then each round makes every timed call once, fp32
+   and bf16 in turn (A, B, A, B, ...: forward, training step, frozen prefix, cached step, and
+   the matmul references of point 3), ``--steps`` rounds after one untimed call each, so that a
+   change of the shared machine's load hits both; every ratio is the medians' ratio, printed
+   with the range of the per-round ratios;
 2. fine-tuning from cached freeze-boundary features (the kit's way: block 5 + head per step, the
    frozen prefix run once per cached augmented copy) against running the whole stream model
    every step, per epoch of the sample's 64 training pairs;
-3. the GFLOP/s those runs reach beside a large matmul's GFLOP/s measured in the same run (fp32
-   and bf16, as ``tf.matmul`` and as a 1x1 convolution, the four alternated in rounds of their
-   own; the machine is shared: load changes minute to minute);
+3. the GFLOP/s those runs reach beside a large matmul's GFLOP/s measured in the same rounds
+   (fp32 and bf16, as ``tf.matmul`` and as a 1x1 convolution; the machine is shared: load
+   changes minute to minute);
 4. this process's peak resident memory.
 
 Every figure comes from timings taken in this run; nothing is compared with stored numbers.
@@ -144,30 +145,31 @@ def main(argv: list[str] | None = None) -> int:
         "prefix": lambda p: models[p]["raw_prefix"].predict_on_batch(images),
         "cached_step": lambda p: models[p]["trainer"].train_on_batch(boundaries[p], labels),
     }
-    results = {precision: {} for precision in PRECISIONS}
-    ratios = {}
-    for kind, call in measurements.items():
-        times = time_alternating(
-            {precision: (lambda p=precision, c=call: c(p)) for precision in PRECISIONS},
-            min_rounds=repeats,
-        )
-        for precision in PRECISIONS:
-            results[precision][kind] = times[precision].median_wall_s
-        ratios[kind] = describe_ratio(times["fp32"].wall_s, times["bf16"].wall_s)
     dtypes = {"fp32": tf.float32, "bf16": tf.bfloat16}
-    peaks = time_alternating(
-        {
-            **{(p, "matmul"): matmul_runner(dtypes[p]) for p in PRECISIONS},
-            **{(p, "conv"): matmul_as_conv_runner(dtypes[p]) for p in PRECISIONS},
-        },
-        min_rounds=repeats,
-    )
+    runners = {
+        (precision, kind): (lambda p=precision, c=call: c(p))
+        for kind, call in measurements.items()
+        for precision in PRECISIONS
+    }
+    for precision in PRECISIONS:
+        runners[precision, "matmul"] = matmul_runner(dtypes[precision])
+        runners[precision, "conv_matmul"] = matmul_as_conv_runner(dtypes[precision])
+    # every call of both precisions in each round, so that every ratio below is of one round
+    times = time_alternating(runners, min_rounds=repeats)
+    results = {
+        precision: {kind: times[precision, kind].median_wall_s for kind in measurements}
+        for precision in PRECISIONS
+    }
+    ratios = {
+        kind: describe_ratio(times["fp32", kind].wall_s, times["bf16", kind].wall_s)
+        for kind in measurements
+    }
     side = int(round(np.sqrt(MATMUL_SIZE)))
     for precision in PRECISIONS:
         r = results[precision]
-        r["matmul_gflops"] = 2.0 * MATMUL_SIZE**3 / peaks[precision, "matmul"].median_wall_s / 1e9
+        r["matmul_gflops"] = 2.0 * MATMUL_SIZE**3 / times[precision, "matmul"].median_wall_s / 1e9
         r["conv_matmul_gflops"] = (
-            2.0 * side * side * MATMUL_SIZE**2 / peaks[precision, "conv"].median_wall_s / 1e9
+            2.0 * side * side * MATMUL_SIZE**2 / times[precision, "conv_matmul"].median_wall_s / 1e9
         )
         print(
             f"  {precision}: conv-base forward {batch / r['forward']:6.1f} img/s | train step, "
@@ -190,9 +192,12 @@ def main(argv: list[str] | None = None) -> int:
         r = results[precision]
         whole = steps * r["full_step"]
         cached = steps * r["cached_step"]
+        gain = describe_ratio(
+            times[precision, "full_step"].wall_s, times[precision, "cached_step"].wall_s
+        )
         print(
             f"   {precision}: whole network {whole:6.1f} s/epoch, cached features {cached:6.1f} "
-            f"s/epoch -> {whole / cached:.1f}x per epoch; the one-off prefix pass costs "
+            f"s/epoch -> {gain} per epoch; the one-off prefix pass costs "
             f"{steps * r['prefix']:.1f} s per cached augmented copy"
         )
         for epochs, copies in ((4, 3), (10, 3)):
@@ -218,8 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         }
         text = ", ".join(f"{k} {v:.0f} ({100 * v / peak:.0f}%)" for k, v in rates.items())
         print(f"   {precision}: 4096^3 multiply-adds as tf.matmul {r['matmul_gflops']:.0f} GFLOP/s, "
-              f"as a 1x1 conv {r['conv_matmul_gflops']:.0f} GFLOP/s (alternating rounds, "
-              f"same run); {text} of the larger")  # fmt: skip
+              f"as a 1x1 conv {r['conv_matmul_gflops']:.0f} GFLOP/s (same rounds); {text} of "
+              "the larger")  # fmt: skip
 
     peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"4. peak RSS of this benchmark process: {peak_rss:.0f} MB "
