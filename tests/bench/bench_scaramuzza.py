@@ -7,8 +7,9 @@ Prints ratios measured in this run:
    (OCamCalib's ``roots``-style world2cam), same points;
 2. refinement: Levenberg-Marquardt with the block finite-difference Jacobian (used) vs scipy's
    'trf' with ``jac_sparsity``, same start (the linear estimate), same residuals;
-3. the whole Scaramuzza fit vs the reference time of cv2.omnidir's Mei fit (159 ms, README of
-   ../shared; another model and another run, so only an order of magnitude).
+3. the whole Scaramuzza fit vs cv2.omnidir's Mei fit on the same corners, timed in this run when
+   ``cv2.omnidir`` is importable (the contrib build: see ``bench_calibration.py``), otherwise
+   said so and no ratio (another model, so only an order of magnitude).
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from scipy.sparse import lil_matrix
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+from bench_calibration import omnidir_calibrate  # noqa: E402
+
 from calibration import scaramuzza as sc  # noqa: E402
 from calibration.corners_io import read_corners  # noqa: E402
-
-MEI_REFERENCE_S = 0.159
 
 
 def _best_of(function, repeats: int) -> float:
@@ -113,8 +114,18 @@ def main() -> None:
 
     # 3. whole fit
     t_fit = _best_of(lambda: sc.calibrate_scaramuzza(corners, holdout_folds=0), 3)
+    reference = omnidir_calibrate(corners)
+    if reference is None:
+        comparison = "cv2.omnidir not importable (no contrib build here): no reference, no ratio"
+    else:
+        t_reference = _best_of(reference, 3)
+        comparison = (
+            f"cv2.omnidir Mei fit {t_reference * 1e3:.0f} ms in this run "
+            f"(ratio {t_fit / t_reference:.2f}x; a different model)"
+        )
     print(
-        f"3. Scaramuzza fit (linear + centre search + refinement), 15 views: {t_fit * 1e3:.0f} ms = {t_fit / MEI_REFERENCE_S:.2f}x the 159 ms cv2.omnidir Mei reference (different model, different run); rms {fit['rms']:.3f} px"
+        f"3. Scaramuzza fit (linear + centre search + refinement), {corners.n_views} views: "
+        f"{t_fit * 1e3:.0f} ms, rms {fit['rms']:.3f} px; {comparison}"
     )
 
 
