@@ -112,7 +112,8 @@ def test_parity_beyond_tolerance_keeps_nothing(tiny_segmenter, tmp_path, monkeyp
     _run_json(tiny_segmenter.parent, segment_threshold=0.5)
     out = tmp_path / "segmenter.onnx"
     with pytest.raises(VerificationError, match="differs from Keras"):
-        exporter.run_export(ExportOptions(model=tiny_segmenter, out=out, tolerance=-1.0))
+        # a tolerance below float32 round-off (tolerances <= 0 are refused as bad input)
+        exporter.run_export(ExportOptions(model=tiny_segmenter, out=out, tolerance=1e-12))
     assert not list(tmp_path.iterdir())
 
 
