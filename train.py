@@ -8,6 +8,14 @@ sample's scenes) is trained and the run folder is
 (``RUN/args.json``): ``python train.py --resume --out RUN`` alone continues it; options given
 explicitly that conflict with the recorded ones are refused, by name.
 
+``--recipe`` picks how the patch stages train (:mod:`deepfusenet.training.recipe`): ``kit`` (the
+default and the recommended recipe for a few hundred pairs: pooled heads, AdamW, label
+smoothing, best epoch restored, early stopping, warm-up fine-tuning, joint fusion; precision
+``auto``), ``thesis`` (Appendix A.11-A.14 as written; ``--thesis-slips`` adds A.14's
+``initial_epoch`` slip) or ``legacy`` (what train.py trained before recipes). Options given
+explicitly (``--epochs``, ``--batch-size``, ``--head``, ...) override the recipe's values;
+``run.json["recipe"]`` holds the resolved recipe and ``sources``, which option won where.
+
 ``--weights auto`` (the default) uses ImageNet when Keras has the file cached or can download
 it, otherwise random initialisation; one line at the start and at the end says which.
 
@@ -41,7 +49,8 @@ COMPARE = "--compare"
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of train.py."""
-    from deepfusenet.training.trainer import DEFAULT_EPOCHS
+    from deepfusenet.training.recipe import HEADS, RECIPES
+    from deepfusenet.training.trainer import DEFAULT_EPOCHS, RECIPE_STAGES
 
     parser = argparse.ArgumentParser(
         prog="train.py",
@@ -94,6 +103,43 @@ def build_parser() -> argparse.ArgumentParser:
 
     training = parser.add_argument_group("training")
     training.add_argument(
+        "--recipe",
+        default="kit",
+        choices=RECIPES,
+        help="how the bottleneck, finetune and fuse stages train: kit (recommended, few hundred "
+        "pairs), thesis (A.11-A.14 as written) or legacy (train.py before recipes); the options "
+        "below that default to None take the recipe's value",
+    )
+    training.add_argument(
+        "--thesis-slips",
+        action="store_true",
+        help="with --recipe thesis: also A.14's slip (initial_epoch == epochs), so the infrared "
+        "stream's head trains 1 epoch and is never fine-tuned",
+    )
+    training.add_argument(
+        "--head", default=None, choices=HEADS, help="stream heads: Flatten (A.11) or global "
+        "average pooling (default: the recipe's)"
+    )  # fmt: skip
+    training.add_argument(
+        "--weight-decay", type=float, default=None, help="decoupled weight decay of every "
+        "recipe fit (default: the recipe's)"
+    )  # fmt: skip
+    training.add_argument(
+        "--label-smoothing", type=float, default=None, help="label smoothing of every recipe "
+        "fit (default: the recipe's)"
+    )  # fmt: skip
+    training.add_argument(
+        "--patience", type=int, default=None, help="early stopping: epochs without a better "
+        "validation accuracy (default: the recipe's)"
+    )  # fmt: skip
+    training.add_argument(
+        "--fuse-last-block",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the fuse stage also trains each stream's last block and head jointly with the "
+        "fusion head (default: the recipe's)",
+    )
+    training.add_argument(
         "--stages",
         nargs="+",
         default=list(STAGES),
@@ -104,13 +150,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--epochs", type=int, default=None, help="epochs of every stage (overrides the below)"
     )
     for name in EPOCH_OPTIONS:
+        recipe_stage = name in RECIPE_STAGES
         training.add_argument(
             f"--{name.replace('_', '-')}-epochs",
             type=int,
-            default=DEFAULT_EPOCHS[name],
-            help=f"epochs of the {name} model(s)",
+            default=None if recipe_stage else DEFAULT_EPOCHS[name],
+            help=f"epochs of the {name} model(s)" + (" (default: the recipe's)" * recipe_stage),
         )
-    training.add_argument("--batch-size", type=int, default=16)
+    training.add_argument(
+        "--batch-size", type=int, default=None, help="batch size (default: the recipe's per "
+        "fit; 16 for feature extraction and the autoencoder stage)"
+    )  # fmt: skip
     training.add_argument(
         "--augmented-copies",
         type=int,
@@ -131,9 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     training.add_argument(
         "--precision",
-        default="fp32",
-        choices=["fp32", "bf16"],
-        help="precision of the patch stages; bf16 = Keras mixed_bfloat16 (fast on CPUs with AMX)",
+        default=None,
+        choices=["auto", "fp32", "bf16"],
+        help="precision of the patch stages; bf16 = Keras mixed_bfloat16 (fast on CPUs with "
+        "AMX); auto = bf16 where the CPU has AMX, fp32 elsewhere (default: auto with --recipe "
+        "kit, fp32 with thesis and legacy)",
     )
     training.add_argument("--seed", type=int, default=0)
     training.add_argument(
@@ -351,6 +403,11 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
 
     out = args.out if args.out is not None else _default_out(args.resume)
     recorded = read_json(Path(out) / "args.json") if args.resume else None
+    if recorded is not None:
+        # a run from before recipes trained the legacy recipe, whatever today's default
+        from deepfusenet.training.trainer import RECIPE_BEFORE_RECIPES
+
+        recorded = {"recipe": RECIPE_BEFORE_RECIPES, **recorded}
     if recorded is not None and args.data is None:
         data = recorded.get("data")  # not the sample unless the run trained on it
     elif args.data is None:
@@ -362,10 +419,13 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
     scenes = args.segment_scenes
     if scenes is None and "segment" in args.stages:
         scenes = Path(data) / "scenes"
-    epochs = {
+    # the recipe stages' counts only where given: the recipe sets the others
+    given = {
         name: (args.epochs if args.epochs is not None else getattr(args, f"{name}_epochs"))
         for name in EPOCH_OPTIONS
     }
+    epochs = {name: value for name, value in given.items() if value is not None}
+    precision = args.precision or ("auto" if args.recipe == "kit" else "fp32")
     config = TrainConfig(
         data=str(data),
         out=str(out),
@@ -375,7 +435,7 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         image_size=args.image_size,
         weights=args.weights,
         backbone=args.backbone,
-        precision=args.precision,
+        precision=precision,
         seed=args.seed,
         resume=args.resume,
         vegetation_classes=args.vegetation_classes,
@@ -398,6 +458,13 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         segment_precision=args.segment_precision,
         registration=str(args.registration) if args.registration is not None else None,
         restart_stages=list(args.restart_stage),
+        recipe=args.recipe,
+        head=args.head,
+        weight_decay=args.weight_decay,
+        label_smoothing=args.label_smoothing,
+        patience=args.patience,
+        fuse_last_block=args.fuse_last_block,
+        thesis_slips=args.thesis_slips,
     )
     if recorded is None:
         return config

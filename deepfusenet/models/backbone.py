@@ -19,10 +19,12 @@ Weights (``--weights``):
 - a path to a ``.h5`` / ``.weights.h5`` file of the base, or a ``.keras`` model containing layers
   with the base's layer names (copied by name).
 
-Freezing follows the dissertation (A.13: ``for layer in model.layers[:15]: trainable = False``):
-everything up to and including the *freeze boundary* layer is frozen, the last convolutional
-block stays trainable. For VGG16 the boundary is ``block4_pool`` (layers 0-14); for the ResNets it
-is the last layer of stage 4 (``conv4_block*_out``), so stage 5 is the trainable block.
+Freezing: everything up to and including the *freeze boundary* layer is frozen, the last
+convolutional block stays trainable. For VGG16 the kit's boundary is ``block4_pool`` (layers
+0-14, as A.13's comment "the first 15 layers" says); A.13's code, ``for layer in
+model.layers[:16]``, also freezes ``block5_conv1``, which ``--recipe thesis`` passes as
+``boundary``. For the ResNets it is the last layer of stage 4 (``conv4_block*_out``), so stage 5 is
+the trainable block.
 """
 
 from __future__ import annotations
@@ -189,6 +191,41 @@ def caffe_preprocess_layer(name: str) -> layers.Conv2D:
     return layer
 
 
+#: ``--recipe``'s input scalings: ``caffe`` (the ImageNet backbones' own), ``unit`` (pixels / 255,
+#: the dissertation's ``ImageDataGenerator(rescale=1. / 255)``, A.11-A.14)
+INPUT_SCALINGS = ("caffe", "unit")
+
+
+def unit_scale_layer(name: str) -> layers.Conv2D:
+    """A frozen float32 1x1 convolution: raw RGB 0-255 -> RGB / 255 in [0, 1] (A.11-A.14's rescale).
+
+    Built like :func:`caffe_preprocess_layer` (a standard layer, an ordinary convolution in ONNX).
+    """
+    layer = layers.Conv2D(3, 1, name=name, trainable=False, dtype="float32")
+    layer.build((None, None, None, 3))
+    kernel = (np.eye(3, dtype=np.float32) / 255.0).reshape(1, 1, 3, 3)
+    layer.set_weights([kernel, np.zeros(3, dtype=np.float32)])
+    return layer
+
+
+def input_preprocess_layer(stream: str, scaling: str = "caffe") -> layers.Conv2D:
+    """The stream's input layer for ``scaling`` (one of :data:`INPUT_SCALINGS`).
+
+    ``caffe``: :func:`caffe_preprocess_layer` named ``<stream>_caffe_preprocess``; ``unit``:
+    :func:`unit_scale_layer` named ``<stream>_unit_preprocess``.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``scaling``.
+    """
+    if scaling == "caffe":
+        return caffe_preprocess_layer(f"{stream}_caffe_preprocess")
+    if scaling == "unit":
+        return unit_scale_layer(f"{stream}_unit_preprocess")
+    raise ValueError(f"input scaling {scaling!r}: expected one of {INPUT_SCALINGS}")
+
+
 def _imagenet_unavailable(backbone: str, error: Exception) -> WeightsUnavailableError:
     return WeightsUnavailableError(
         f"the ImageNet weights of {backbone} cannot be downloaded here ({error}). "
@@ -296,25 +333,47 @@ def build_conv_base(
     return base
 
 
-def freeze_lower_layers(base: keras.Model, backbone: str) -> int:
+def freeze_boundary_of(backbone: str, boundary: str | None = None) -> str:
+    """The last frozen layer: ``boundary`` when given, else the backbone's own (module docstring)."""
+    return boundary or BACKBONES[validate_backbone_name(backbone)].freeze_boundary
+
+
+def freeze_lower_layers(base: keras.Model, backbone: str, boundary: str | None = None) -> int:
     """Freeze every layer up to and including the freeze boundary; the rest stay trainable.
+
+    Parameters
+    ----------
+    base : the conv base
+    backbone : its name (gives the default boundary)
+    boundary : another last frozen layer, e.g. ``block5_conv1`` (A.13's ``layers[:16]``)
 
     Returns
     -------
-    Number of layers frozen (15 for VGG16: the input and blocks 1-4, as A.13's ``layers[:15]``).
+    Number of layers frozen (15 for VGG16 by default: the input and blocks 1-4; 16 with
+    ``block5_conv1``).
+
+    Raises
+    ------
+    ValueError
+        ``boundary`` is not a layer of ``base``.
     """
-    boundary = BACKBONES[validate_backbone_name(backbone)].freeze_boundary
+    boundary = freeze_boundary_of(backbone, boundary)
     names = [layer.name for layer in base.layers]
+    if boundary not in names:
+        raise ValueError(f"freeze boundary {boundary!r} is not a layer of {base.name}")
     cut = names.index(boundary) + 1
     for index, layer in enumerate(base.layers):
         layer.trainable = index >= cut
     return cut
 
 
-def split_at_freeze_boundary(base: keras.Model, backbone: str) -> tuple[keras.Model, keras.Model]:
+def split_at_freeze_boundary(
+    base: keras.Model, backbone: str, boundary: str | None = None
+) -> tuple[keras.Model, keras.Model]:
     """Split a conv base into its frozen prefix and its trainable last block.
 
-    The two models share layers (and weights) with ``base``.
+    The two models share layers (and weights) with ``base``; ``boundary`` as in
+    :func:`freeze_lower_layers`.
 
     Returns
     -------
@@ -329,7 +388,7 @@ def split_at_freeze_boundary(base: keras.Model, backbone: str) -> tuple[keras.Mo
     >>> prefix.output.shape, last_block.output.shape
     ((None, 2, 2, 512), (None, 1, 1, 512))
     """
-    boundary = BACKBONES[validate_backbone_name(backbone)].freeze_boundary
+    boundary = freeze_boundary_of(backbone, boundary)
     # The boundary is a keras.applications layer name; the base may come from a .keras file.
     boundary_output = saved_layer(base, boundary).output
     prefix = keras.Model(base.input, boundary_output, name=f"{base.name}_prefix")

@@ -18,32 +18,43 @@ import keras
 import numpy as np
 from keras import layers
 
-from deepfusenet.models.backbone import caffe_preprocess_layer
+from deepfusenet.models.backbone import input_preprocess_layer
 from deepfusenet.models.model_io import saved_layer
 
 HEAD_UNITS = 256
 HEAD_DROPOUT = 0.5
 #: The head's layers, in order; layer ``<stream>_<part>`` (see :func:`head_layer_name`).
 HEAD_PARTS = ("flatten", "fc1", "dropout", "predictions")
+#: ``--head``: ``flatten`` (A.11: Flatten, layer ``<stream>_flatten``) or ``gap`` (global average
+#: pooling, layer ``<stream>_gap``: 512 inputs to fc1 instead of 7 x 7 x 512 on few pairs)
+HEAD_POOLINGS = ("flatten", "gap")
 
 
 def head_layer_name(stream: str, part: str) -> str:
-    """``<stream>_<part>``, the name of a head layer (``part`` one of :data:`HEAD_PARTS`)."""
-    if part not in HEAD_PARTS:
+    """``<stream>_<part>``, the name of a head layer (``part`` one of :data:`HEAD_PARTS` or
+    ``gap``, the pooling of a ``gap`` head in place of ``flatten``)."""
+    if part not in (*HEAD_PARTS, "gap", "feature_norm"):
         raise ValueError(f"unknown head part {part!r}; expected one of {HEAD_PARTS}")
     return f"{stream}_{part}"
 
 
 @dataclass(frozen=True)
 class Head:
-    """The head of one stream: Flatten -> Dense 256 relu -> Dropout 0.5 -> Dense softmax.
+    """The head of one stream: [feature norm ->] Flatten -> Dense 256 relu -> Dropout 0.5 ->
+    Dense softmax.
 
     Attributes
     ----------
-    flatten : keras.layers.Flatten, ``<stream>_flatten``
+    flatten : keras.layers.Flatten, ``<stream>_flatten`` (or GlobalAveragePooling2D ``<stream>_gap``)
     fc1 : keras.layers.Dense, ``<stream>_fc1``, 256 relu units (the stream embedding)
     dropout : keras.layers.Dropout, ``<stream>_dropout``, rate 0.5
     predictions : keras.layers.Dense, ``<stream>_predictions``, K softmax units in float32
+    norm : ``None``, or a frozen BatchNormalization ``<stream>_feature_norm`` in front of the
+        pooling that standardises each feature channel with the training features' mean and
+        variance (:func:`set_feature_norm`). Conv-base features can be large (the HED VGG16's
+        reach the hundreds), which makes the head's first logits huge, its loss ~20 and every
+        later update large; standardised, the head starts near chance and fine-tuning, where the
+        statistics stay frozen, starts from the head's own input distribution.
 
     Examples
     --------
@@ -56,12 +67,27 @@ class Head:
     fc1: keras.layers.Layer
     dropout: keras.layers.Layer
     predictions: keras.layers.Layer
+    norm: keras.layers.Layer | None = None
 
     @classmethod
-    def new(cls, stream: str, n_classes: int) -> Head:
-        """New head layers of ``stream`` for ``n_classes`` classes (not built yet)."""
+    def new(
+        cls, stream: str, n_classes: int, pooling: str = "flatten", feature_norm: bool = False
+    ) -> Head:
+        """New head layers of ``stream`` for ``n_classes`` classes (not built yet).
+
+        ``pooling`` (one of :data:`HEAD_POOLINGS`) makes the first layer a ``Flatten``
+        (``<stream>_flatten``) or a ``GlobalAveragePooling2D`` (``<stream>_gap``);
+        ``feature_norm`` adds the frozen ``<stream>_feature_norm`` in front of it.
+        """
+        if pooling not in HEAD_POOLINGS:
+            raise ValueError(f"--head {pooling!r}: expected one of {HEAD_POOLINGS}")
+        pool = (
+            layers.Flatten(name=head_layer_name(stream, "flatten"))
+            if pooling == "flatten"
+            else layers.GlobalAveragePooling2D(name=head_layer_name(stream, "gap"))
+        )
         return cls(
-            layers.Flatten(name=head_layer_name(stream, "flatten")),
+            pool,
             layers.Dense(HEAD_UNITS, activation="relu", name=head_layer_name(stream, "fc1")),
             layers.Dropout(HEAD_DROPOUT, name=head_layer_name(stream, "dropout")),
             # float32 output even under mixed_bfloat16 (softmax and the loss need the range)
@@ -71,18 +97,41 @@ class Head:
                 name=head_layer_name(stream, "predictions"),
                 dtype="float32",
             ),
+            layers.BatchNormalization(name=head_layer_name(stream, "feature_norm"), trainable=False)
+            if feature_norm
+            else None,
         )
 
     @classmethod
     def of(cls, model: keras.Model, stream: str) -> Head:
         """The head layers of a model holding them (top model, stream model, trainer), also one
-        loaded from ``.keras``, where they are found by name (:func:`saved_layer`)."""
-        return cls(*(saved_layer(model, head_layer_name(stream, part)) for part in HEAD_PARTS))
+        loaded from ``.keras``, where they are found by name (:func:`saved_layer`); the pooling
+        is ``<stream>_flatten`` or ``<stream>_gap``."""
+        names = {layer.name for layer in model.layers}
+        pool = "gap" if head_layer_name(stream, "gap") in names else "flatten"
+        parts = (pool, *HEAD_PARTS[1:])
+        norm = head_layer_name(stream, "feature_norm")
+        return cls(
+            *(saved_layer(model, head_layer_name(stream, part)) for part in parts),
+            norm=saved_layer(model, norm) if norm in names else None,
+        )
+
+    @property
+    def pooling(self) -> str:
+        """``flatten`` or ``gap``."""
+        return "gap" if isinstance(self.flatten, layers.GlobalAveragePooling2D) else "flatten"
 
     @property
     def layers(self) -> tuple[keras.layers.Layer, ...]:
-        """The four layers in order."""
-        return (self.flatten, self.fc1, self.dropout, self.predictions)
+        """The layers in order (the norm first, when there is one)."""
+        head = (self.flatten, self.fc1, self.dropout, self.predictions)
+        return head if self.norm is None else (self.norm, *head)
+
+    def embed(self, tensor):
+        """Features -> the ``<stream>_fc1`` activations (the stream embedding)."""
+        if self.norm is not None:
+            tensor = self.norm(tensor)
+        return self.fc1(self.flatten(tensor))
 
     def __call__(self, tensor):
         """Apply the head to ``tensor`` (features) -> softmax probabilities."""
@@ -91,7 +140,33 @@ class Head:
         return tensor
 
 
-def build_top_model(feature_shape: tuple[int, ...], n_classes: int, stream: str) -> keras.Model:
+def set_feature_norm(model: keras.Model, stream: str, features: np.ndarray) -> None:
+    """Set ``<stream>_feature_norm`` of ``model`` to the per-channel statistics of ``features``.
+
+    Parameters
+    ----------
+    model : a model holding the head of ``stream`` with a norm (``Head.new(..., feature_norm=True)``)
+    features : (N, ..., C) training features of the conv base; mean and variance per channel C
+    """
+    norm = Head.of(model, stream).norm
+    if norm is None:
+        raise ValueError(f"model {model.name!r} has no {stream}_feature_norm layer")
+    flat = np.asarray(features, dtype=np.float64).reshape(-1, features.shape[-1])
+    mean, variance = flat.mean(axis=0), flat.var(axis=0)
+    channels = features.shape[-1]
+    norm.set_weights(
+        [np.ones(channels, np.float32), np.zeros(channels, np.float32),
+         mean.astype(np.float32), variance.astype(np.float32)]
+    )  # fmt: skip
+
+
+def build_top_model(
+    feature_shape: tuple[int, ...],
+    n_classes: int,
+    stream: str,
+    pooling: str = "flatten",
+    feature_norm: bool = False,
+) -> keras.Model:
     """The A.11 top model on cached features.
 
     Parameters
@@ -99,6 +174,9 @@ def build_top_model(feature_shape: tuple[int, ...], n_classes: int, stream: str)
     feature_shape : shape of one feature map, e.g. (7, 7, 512)
     n_classes : number of classes K
     stream : ``"visual"`` or ``"thermal"`` (prefix of the layer names)
+    pooling : ``flatten`` (A.11) or ``gap`` (:data:`HEAD_POOLINGS`)
+    feature_norm : a frozen per-channel standardisation in front (:class:`Head`; set it with
+        :func:`set_feature_norm`)
 
     Returns
     -------
@@ -112,28 +190,56 @@ def build_top_model(feature_shape: tuple[int, ...], n_classes: int, stream: str)
     ((None, 3), 256)
     """
     inputs = keras.Input(shape=tuple(feature_shape), name=f"{stream}_features")
-    outputs = Head.new(stream, n_classes)(inputs)
+    outputs = Head.new(stream, n_classes, pooling, feature_norm)(inputs)
     return keras.Model(inputs, outputs, name=f"bottleneck_{stream}")
 
 
-def compile_classifier(model: keras.Model, optimizer: keras.optimizers.Optimizer) -> keras.Model:
-    """Compile a softmax classifier: ``optimizer``, sparse categorical cross-entropy, accuracy."""
-    model.compile(optimizer=optimizer, loss="sparse_categorical_crossentropy", metrics=["accuracy"])
+def compile_classifier(
+    model: keras.Model, optimizer: keras.optimizers.Optimizer, label_smoothing: float = 0.0
+) -> keras.Model:
+    """Compile a softmax classifier: ``optimizer``, cross-entropy, accuracy.
+
+    ``label_smoothing`` 0: sparse categorical cross-entropy on integer labels; > 0: categorical
+    cross-entropy with that smoothing, on one-hot labels (:func:`classifier_targets`).
+    """
+    loss = (
+        keras.losses.CategoricalCrossentropy(label_smoothing=float(label_smoothing))
+        if label_smoothing > 0
+        else "sparse_categorical_crossentropy"
+    )
+    model.compile(optimizer=optimizer, loss=loss, metrics=["accuracy"])
     return model
 
 
+def classifier_targets(labels: np.ndarray, n_classes: int, label_smoothing: float) -> np.ndarray:
+    """The targets :func:`compile_classifier` expects: ``labels`` (N,) int, or one-hot (N, K)
+    float32 when ``label_smoothing`` > 0.
+
+    Examples
+    --------
+    >>> classifier_targets(np.array([1, 0]), 3, 0.1)
+    array([[0., 1., 0.],
+           [1., 0., 0.]], dtype=float32)
+    """
+    if label_smoothing > 0:
+        return np.eye(n_classes, dtype=np.float32)[np.asarray(labels, dtype=np.int64)]
+    return labels
+
+
 def compile_top_model(model: keras.Model, learning_rate: float = 1e-4) -> keras.Model:
-    """RMSprop (as A.11) with sparse categorical cross-entropy and accuracy."""
+    """RMSprop with sparse categorical cross-entropy and accuracy (the ``legacy`` recipe; A.11
+    imports RMSprop but compiles with SGD, see :mod:`deepfusenet.training.recipe`)."""
     return compile_classifier(model, keras.optimizers.RMSprop(learning_rate))
 
 
-def build_feature_extractor(base: keras.Model, stream: str) -> keras.Model:
-    """RAW 0-255 (None, S, S, 3) pixels -> caffe preprocessing -> conv base features.
+def build_feature_extractor(base: keras.Model, stream: str, scaling: str = "caffe") -> keras.Model:
+    """RAW 0-255 (None, S, S, 3) pixels -> input scaling -> conv base features.
 
     Parameters
     ----------
     base : keras.Model, a conv base (:func:`deepfusenet.models.backbone.build_conv_base`)
     stream : ``"visual"`` or ``"thermal"``; the input is named after it
+    scaling : ``caffe`` or ``unit`` (:func:`deepfusenet.models.backbone.input_preprocess_layer`)
 
     Returns
     -------
@@ -147,7 +253,7 @@ def build_feature_extractor(base: keras.Model, stream: str) -> keras.Model:
     (None, 1, 1, 512)
     """
     inputs = keras.Input(shape=base.input.shape[1:], name=stream)
-    features = base(caffe_preprocess_layer(f"{stream}_caffe_preprocess")(inputs))
+    features = base(input_preprocess_layer(stream, scaling)(inputs))
     return keras.Model(inputs, features, name=f"{stream}_feature_extractor")
 
 
@@ -158,7 +264,15 @@ def compute_features(extractor: keras.Model, images: np.ndarray, batch_size: int
 
 
 def copy_head_weights(source: keras.Model, target: keras.Model, stream: str) -> None:
-    """Copy ``<stream>_fc1`` and ``<stream>_predictions`` weights from ``source`` to ``target``."""
+    """Copy ``<stream>_fc1``, ``<stream>_predictions`` (and ``<stream>_feature_norm``) weights
+    from ``source`` to ``target``."""
     source_head, target_head = Head.of(source, stream), Head.of(target, stream)
     target_head.fc1.set_weights(source_head.fc1.get_weights())
     target_head.predictions.set_weights(source_head.predictions.get_weights())
+    if (source_head.norm is None) != (target_head.norm is None):
+        raise ValueError(
+            f"the heads of {source.name!r} and {target.name!r} differ: one has "
+            f"{stream}_feature_norm, the other not (trained with another recipe?)"
+        )
+    if source_head.norm is not None:
+        target_head.norm.set_weights(source_head.norm.get_weights())

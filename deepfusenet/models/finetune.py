@@ -6,8 +6,11 @@ The stream model (saved as ``finetune_<stream>.keras``)::
         (lower layers frozen, last conv block trainable) -> <stream>_flatten -> <stream>_fc1
         (Dense 256 relu) -> <stream>_dropout -> <stream>_predictions (softmax)
 
-Its head starts from the bottleneck stage's top model; optimiser SGD, momentum 0.5, learning
-rate 5e-4 for the first half of the epochs, then 5e-5 ("small learning rates, then lower").
+Its head starts from the bottleneck stage's top model. The optimiser and schedule come from the
+run's recipe (:mod:`deepfusenet.training.recipe`); :func:`compile_trainer` and
+:func:`learning_rate_schedule` are the ``legacy`` recipe's (SGD, momentum 0.5, learning rate 5e-4
+for the first half of the epochs, then 5e-5). The input scaling (caffe or /255) and the head's
+pooling (flatten or gap) are the recipe's too.
 
 Speed: the frozen layers never change, so their output (the *freeze-boundary features*, e.g.
 (14, 14, 512) for VGG16 at 224 px) is computed once for a fixed number of augmented copies of the
@@ -23,7 +26,7 @@ import math
 
 import keras
 
-from deepfusenet.models.backbone import caffe_preprocess_layer
+from deepfusenet.models.backbone import input_preprocess_layer
 from deepfusenet.models.bottleneck import Head, compile_classifier
 from deepfusenet.models.model_io import saved_layer
 
@@ -32,7 +35,14 @@ LOWER_LEARNING_RATE = 5e-5
 MOMENTUM = 0.5
 
 
-def build_stream_model(base: keras.Model, stream: str, n_classes: int) -> keras.Model:
+def build_stream_model(
+    base: keras.Model,
+    stream: str,
+    n_classes: int,
+    pooling: str = "flatten",
+    scaling: str = "caffe",
+    feature_norm: bool = False,
+) -> keras.Model:
     """``finetune_<stream>``: raw pixels -> preprocessing -> ``base`` -> a new head (see module).
 
     Parameters
@@ -40,6 +50,9 @@ def build_stream_model(base: keras.Model, stream: str, n_classes: int) -> keras.
     base : keras.Model, the stream's conv base (:func:`~deepfusenet.models.backbone.build_conv_base`)
     stream : ``"visual"`` or ``"thermal"``; the input is named after it
     n_classes : number of classes K
+    pooling : the head's ``flatten`` or ``gap`` (:data:`~deepfusenet.models.bottleneck.HEAD_POOLINGS`)
+    scaling : ``caffe`` or ``unit`` (:func:`~deepfusenet.models.backbone.input_preprocess_layer`)
+    feature_norm : the head's frozen feature standardisation (:class:`~deepfusenet.models.bottleneck.Head`)
 
     Returns
     -------
@@ -55,8 +68,8 @@ def build_stream_model(base: keras.Model, stream: str, n_classes: int) -> keras.
     ('finetune_visual', (None, 3), True)
     """
     inputs = keras.Input(shape=base.input.shape[1:], name=stream)
-    x = base(caffe_preprocess_layer(f"{stream}_caffe_preprocess")(inputs))
-    outputs = Head.new(stream, n_classes)(x)
+    x = base(input_preprocess_layer(stream, scaling)(inputs))
+    outputs = Head.new(stream, n_classes, pooling, feature_norm)(x)
     return keras.Model(inputs, outputs, name=f"finetune_{stream}")
 
 

@@ -95,6 +95,9 @@ class RunFolder:
             for path in self.checkpoints.glob(f"{name}-epoch*.keras"):
                 path.unlink(missing_ok=True)
             (self.checkpoints / f"{name}.json").unlink(missing_ok=True)
+            # the fit's best epoch (deepfusenet.training.best_epoch)
+            for path in self.checkpoints.glob(f"{name}-best.*"):
+                path.unlink(missing_ok=True)
 
     def update_json(self, name: str, updates: dict) -> dict:
         """Merge ``updates`` into ``RUN/<name>`` (a JSON object) and write it back atomically."""

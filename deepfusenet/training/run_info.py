@@ -42,6 +42,7 @@ _OPTIONAL_TEXT = (
     "keras_version",
     "segment_precision",
     "segment_scenes",
+    "precision_requested",
 )
 SEGMENT_SPLITS = ("train", "val", "test")
 SEGMENT_FIELDS = (
@@ -80,6 +81,13 @@ class RunInfo:
     data : the dataset root the run was trained on (absolute path as written by the trainer)
     data_fingerprint : :func:`deepfusenet.data.dataset.fingerprint` of that dataset
     precision : training compute precision, ``fp32`` or ``bf16``
+    precision_requested : what ``--precision`` asked for (``auto``, ``fp32`` or ``bf16``; ``auto``
+        is bf16 on CPUs with AMX, :mod:`deepfusenet.training.precision`); ``None`` in files
+        written before the field existed
+    recipe : the training recipe of the patch stages as resolved
+        (:meth:`deepfusenet.training.recipe.Recipe.to_dict`: its name, every fit's optimizer,
+        rates, epochs, batch size, ..., and ``sources``, the options that overrode the recipe);
+        ``None`` in files written before recipes (they trained the ``legacy`` recipe)
     seed : the run's random seed
     stages : the stages the run was asked for, in order
     keras_version : the Keras version that trained the models
@@ -113,6 +121,8 @@ class RunInfo:
     data: str | None = None
     data_fingerprint: str | None = None
     precision: str | None = None
+    precision_requested: str | None = None
+    recipe: dict[str, Any] | None = None
     seed: int | None = None
     stages: tuple[str, ...] = field(default_factory=tuple)
     keras_version: str | None = None
@@ -202,8 +212,9 @@ class RunInfo:
             }
         if values.get("registration", 0) is None:
             del values["registration"]  # the keys a run without a warp always wrote
-        if self.weights_requested is None:
-            del values["weights_requested"]  # a run from before the field writes what it wrote
+        for key in ("weights_requested", "precision_requested", "recipe"):
+            if values[key] is None:
+                del values[key]  # a run from before the field writes what it wrote
         ordered = {"format_version": values.pop("format_version"), **values}
         for key in ("classes", "vegetation_classes", "stages"):
             ordered[key] = list(ordered[key])
@@ -257,6 +268,8 @@ class RunInfo:
         for key in ("image_size", "seed", "label_region", "segment_crop", "format_version"):
             if values.get(key) is not None and not _is_int(values[key]):
                 problems.append(f"{key} must be an integer, got {values[key]!r}")
+        if values.get("recipe") is not None and not isinstance(values["recipe"], Mapping):
+            problems.append(f"recipe must be an object or null, got {values['recipe']!r}")
         if problems:
             raise RunInfoError(f"{source}: {'; '.join(problems)}")
         # files written before format_version existed are version 1 (module docstring)

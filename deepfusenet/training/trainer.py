@@ -49,8 +49,8 @@ from deepfusenet.models.backbone import (
     STREAMS,
     WeightsChoice,
     build_conv_base,
-    caffe_preprocess_layer,
     freeze_lower_layers,
+    input_preprocess_layer,
     resolve_weights,
     split_at_freeze_boundary,
     validate_backbone_name,
@@ -59,28 +59,41 @@ from deepfusenet.models.backbone import (
 from deepfusenet.models.bottleneck import (
     build_feature_extractor,
     build_top_model,
-    compile_top_model,
+    classifier_targets,
+    compile_classifier,
     compute_features,
     copy_head_weights,
+    set_feature_norm,
 )
 from deepfusenet.models.finetune import (
     build_stream_model,
     build_trainer,
-    compile_trainer,
     copy_trainer_weights,
-    learning_rate_schedule,
 )
 from deepfusenet.models.fusion import (
+    FUSION_HEAD,
+    JOINT_TRAINER,
     boundary_embedding,
     build_deepfusenet,
     build_fusion_head,
-    compile_fusion_head,
+    build_joint_trainer,
+    build_probability_fusion_head,
+    copy_joint_weights,
 )
 from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.training.best_epoch import BestEpoch, restore_best
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
+from deepfusenet.training.precision import resolve_precision
+from deepfusenet.training.recipe import (
+    FitRecipe,
+    Recipe,
+    RecipeOptions,
+    resolve_recipe,
+    stream_epochs,
+)
 from deepfusenet.training.run_folder import RunFolder, read_json, write_json
 from deepfusenet.training.run_info import RUN_FILE, SEGMENT_FIELDS, RunInfo
 from deepfusenet.training.strategy import make_strategy
@@ -90,12 +103,18 @@ STAGES = ("bottleneck", "autoencoder", "finetune", "fuse", "segment")
 # the stages of the window classifier; TrainConfig's default (train.py's default adds segment)
 PATCH_STAGES = STAGES[:4]
 PRECISIONS = ("fp32", "bf16")
+#: ``--precision`` values (``auto``: :func:`deepfusenet.training.precision.resolve_precision`)
+PRECISION_REQUESTS = ("auto", *PRECISIONS)
+#: batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)
+DEFAULT_BATCH_SIZE = 16
+#: the stages whose fits the recipe sets (:mod:`deepfusenet.training.recipe`)
+RECIPE_STAGES = ("bottleneck", "finetune", "fuse")
 # checkpoint names of each stage (removed once the stage is finished)
 STAGE_MODELS = {
     "bottleneck": ["bottleneck_visual", "bottleneck_thermal"],
     "autoencoder": ["autoencoder_visual", "autoencoder_thermal", "safe_cnn"],
     "finetune": ["finetune_visual", "finetune_thermal"],
-    "fuse": ["fusion_head"],
+    "fuse": [FUSION_HEAD, JOINT_TRAINER],
     "segment": ["segmenter"],
 }
 DEFAULT_EPOCHS = {
@@ -108,7 +127,19 @@ DEFAULT_EPOCHS = {
 }
 NON_VEGETATION = "non_vegetation"
 # settings a resumed run must share with the run it continues
-RESUME_INVARIANTS = ("image_size", "backbone", "weights", "precision", "seed", "augmented_copies")
+RESUME_INVARIANTS = (
+    "image_size",
+    "backbone",
+    "weights",
+    "precision",
+    "seed",
+    "augmented_copies",
+    "recipe",
+    "head",
+    "thesis_slips",
+)
+#: the recipe of a run whose args.json predates recipes (what train.py trained then)
+RECIPE_BEFORE_RECIPES = "legacy"
 # ... and, when the run has the segment stage, these
 SEGMENT_RESUME_INVARIANTS = (
     "segment_scenes",
@@ -130,13 +161,20 @@ PATCHES_MANIFEST = "patches.json"
 
 @dataclass
 class TrainConfig:
-    """Resolved settings of a run (``args.json`` holds them)."""
+    """Resolved settings of a run (``args.json`` holds them).
+
+    ``recipe`` (:mod:`deepfusenet.training.recipe`) sets the fits of the bottleneck, finetune and
+    fuse stages; ``epochs`` entries of those stages, ``batch_size``, ``head``, ``weight_decay``,
+    ``label_smoothing``, ``patience`` and ``fuse_last_block`` override it where given (``None`` /
+    absent: the recipe's value). The dataclass keeps the ``legacy`` recipe as its default, so
+    code building a TrainConfig trains as before; train.py's default is ``kit``.
+    """
 
     data: str
     out: str
     stages: list[str] = field(default_factory=lambda: list(PATCH_STAGES))
     epochs: dict[str, int] = field(default_factory=lambda: dict(DEFAULT_EPOCHS))
-    batch_size: int = 16
+    batch_size: int | None = DEFAULT_BATCH_SIZE
     image_size: int = 224
     weights: str = AUTO
     backbone: str = "vgg16"
@@ -166,6 +204,14 @@ class TrainConfig:
     registration: str | None = None
     # stages whose checkpoints are dropped so that they start again from epoch 0 (--restart-stage)
     restart_stages: list[str] = field(default_factory=list)
+    # the training recipe and the options that override its values (None: the recipe's)
+    recipe: str = RECIPE_BEFORE_RECIPES
+    head: str | None = None
+    weight_decay: float | None = None
+    label_smoothing: float | None = None
+    patience: int | None = None
+    fuse_last_block: bool | None = None
+    thesis_slips: bool = False
 
 
 class RunError(ValueError):
@@ -295,9 +341,11 @@ def default_scene_split(names: list[str]) -> str:
 
 
 def configure_precision(precision: str) -> None:
-    """Set the global Keras dtype policy: ``float32`` or ``mixed_bfloat16``."""
-    if precision not in PRECISIONS:
-        raise RunError(f"--precision {precision!r}: expected one of {PRECISIONS}")
+    """Set the global Keras dtype policy: ``float32`` or ``mixed_bfloat16`` (``auto`` resolved
+    first, :func:`~deepfusenet.training.precision.resolve_precision`)."""
+    if precision not in PRECISION_REQUESTS:
+        raise RunError(f"--precision {precision!r}: expected one of {PRECISION_REQUESTS}")
+    precision = resolve_precision(precision)
     keras.mixed_precision.set_dtype_policy("mixed_bfloat16" if precision == "bf16" else "float32")
 
 
@@ -326,6 +374,8 @@ class Training:
         bad_restart = sorted(set(config.restart_stages) - set(STAGES))
         if bad_restart:
             raise RunError(f"--restart-stage {bad_restart}: expected stages of {list(STAGES)}")
+        self.precision = self._resolve_precision(config.precision)
+        self.recipe = self._resolve_recipe()
         self.weights_choice = self._resolve_weights(validate_weights(config.weights))
         self.weights = self.weights_choice.resolved
         self.stages = [stage for stage in STAGES if stage in config.stages]
@@ -344,6 +394,48 @@ class Training:
         self.segment_names = self._segment_split() if "segment" in self.stages else None
 
     # ----------------------------------------------------------------------------- set-up
+    def _resolve_precision(self, requested: str) -> str:
+        """``fp32``/``bf16``; ``auto`` by the CPU, but a resumed run keeps its run.json's."""
+        if requested not in PRECISION_REQUESTS:
+            raise RunError(f"--precision {requested!r}: expected one of {PRECISION_REQUESTS}")
+        run_file = self.run.root / RUN_FILE
+        if self.config.resume and requested == "auto" and run_file.is_file():
+            recorded = RunInfo.read(run_file).precision
+            if recorded in PRECISIONS:
+                return recorded
+        return resolve_precision(requested)
+
+    def _resolve_recipe(self) -> Recipe:
+        """The run's recipe with the explicit options of the config applied."""
+        config = self.config
+        try:
+            recipe = resolve_recipe(
+                config.recipe,
+                RecipeOptions(
+                    epochs={s: config.epochs[s] for s in RECIPE_STAGES if s in config.epochs},
+                    batch_size=config.batch_size,
+                    head=config.head,
+                    weight_decay=config.weight_decay,
+                    label_smoothing=config.label_smoothing,
+                    patience=config.patience,
+                    fuse_last_block=config.fuse_last_block,
+                    thesis_slips=config.thesis_slips,
+                ),
+            )
+        except ValueError as error:
+            raise RunError(str(error)) from None
+        if recipe.freeze_boundary is not None and self.backbone != "vgg16":
+            raise RunError(
+                f"--recipe {recipe.name} freezes A.13's VGG16 layers[:16]; use --backbone vgg16 "
+                f"or --recipe kit with --backbone {self.backbone}"
+            )
+        return recipe
+
+    @property
+    def batch_size(self) -> int:
+        """Batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)."""
+        return int(self.config.batch_size or DEFAULT_BATCH_SIZE)
+
     def _resolve_weights(self, requested: str) -> WeightsChoice:
         """``auto`` -> imagenet or none; a resumed run keeps what its run.json recorded."""
         run_file = self.run.root / RUN_FILE
@@ -435,6 +527,7 @@ class Training:
             previous = read_json(root / "args.json")
             if previous is None:
                 raise RunError(f"--resume: {root} holds no args.json; it is not a train.py run")
+            previous = {"recipe": RECIPE_BEFORE_RECIPES, "head": None, **previous}
             invariants = RESUME_INVARIANTS
             if "segment" in self.stages:
                 invariants += SEGMENT_RESUME_INVARIANTS
@@ -482,7 +575,9 @@ class Training:
             thermal_normalisation=image_io.THERMAL_NORMALISATION,
             data=str(Path(self.config.data).resolve()),
             data_fingerprint=self.data_fingerprint,
-            precision=self.config.precision,
+            precision=self.precision,
+            precision_requested=self.config.precision,
+            recipe=self.recipe.to_dict(),
             seed=self.config.seed,
             stages=tuple(self.stages),
             keras_version=keras.__version__,
@@ -513,7 +608,7 @@ class Training:
             "backbone": self.backbone,
             "weights": self.weights,
             "image_size": self.config.image_size,
-            "precision": self.config.precision,
+            "precision": self.precision,
             "keras": keras.__version__,
             **extra,
         }
@@ -580,6 +675,88 @@ class Training:
             log=self.log,
         )
 
+    def fit_recipe(
+        self,
+        build_model: Callable[[], keras.Model],
+        name: str,
+        fit: FitRecipe,
+        x,
+        y: np.ndarray,
+        validation: tuple | None,
+        epochs: int | None = None,
+    ) -> tuple[keras.Model, dict, dict]:
+        """Fit ``build_model()`` as ``fit`` says: optimizer, schedule, label smoothing, best epoch.
+
+        Parameters
+        ----------
+        build_model : returns the new, uncompiled model (called when there is nothing to resume)
+        name : the checkpoint name
+        fit : the recipe's fit
+        x, y : training inputs and integer labels (N,)
+        validation : ``(x, integer labels)`` of the validation split, or ``None``
+        epochs : epochs of this fit (default ``fit.epochs``; the thesis slip sets 0)
+
+        Returns
+        -------
+        model : trained; with ``fit.restore_best`` the best epoch's weights are restored
+        history : per-epoch logs
+        facts : ``{"epochs", "epochs_trained", "best_epoch", "best_val_accuracy"}`` (the last
+            two when a best epoch was restored; ``best_epoch`` 0 = the starting weights)
+        """
+        epochs = fit.epochs if epochs is None else int(epochs)
+        n_classes = len(self.classes)
+        count = len(next(iter(x.values())) if isinstance(x, dict) else x)
+        steps = max(1, math.ceil(count / fit.batch_size))
+        targets = classifier_targets(y, n_classes, fit.label_smoothing)
+        validation_data = None
+        if validation is not None:
+            validation_data = (
+                validation[0],
+                classifier_targets(validation[1], n_classes, fit.label_smoothing),
+            )
+        callbacks = []
+        if fit.step_rate() is not None:
+            callbacks.append(keras.callbacks.LearningRateScheduler(fit.step_rate()))
+        if validation_data is not None and (fit.restore_best or fit.patience is not None):
+            callbacks.append(
+                BestEpoch(
+                    self.run.checkpoints,
+                    name,
+                    patience=fit.patience,
+                    validation=validation_data,
+                    initial_candidate=fit.initial_candidate and fit.restore_best,
+                    batch_size=fit.batch_size,
+                )
+            )
+        model, history = self.fit(
+            lambda: compile_classifier(
+                build_model(), fit.make_optimizer(steps), fit.label_smoothing
+            ),
+            name,
+            epochs,
+            callbacks=callbacks or None,
+            x=x,
+            y=targets,
+            batch_size=fit.batch_size,
+            shuffle=True,
+            validation_data=validation_data,
+        )
+        facts = {"epochs": epochs, "epochs_trained": len(history.get("loss", []))}
+        if fit.restore_best and validation_data is not None:
+            best = restore_best(model, self.run.checkpoints, name)
+            if best is not None:
+                facts.update(best_epoch=int(best["epoch"]), best_val_accuracy=best["val_accuracy"])
+                self.log(
+                    f"  {name}: best epoch {best['epoch']} of {facts['epochs_trained']} "
+                    f"(val accuracy {best['val_accuracy']:.3f}) restored"
+                )
+        return model, history, facts
+
+    def note_fit(self, name: str, facts: dict) -> None:
+        """Add a fit's facts (:meth:`fit_recipe`) to ``metrics.json[name]["fit"]``."""
+        self.metrics.setdefault(name, {})["fit"] = facts
+        write_json(self.run.root / "metrics.json", self.metrics)
+
     def validation(self, inputs: Callable[[str], object]):
         return (inputs("val"), self.labels("val")) if "val" in self.split_names() else None
 
@@ -597,19 +774,20 @@ class Training:
         for stream in STREAMS:
             index = STREAMS.index(stream)
             base = self.conv_base(stream)
-            extractor = build_feature_extractor(base, stream)
+            extractor = build_feature_extractor(base, stream, self.recipe.input_scaling)
             cache = self.cache(
                 "bottleneck",
                 stream=stream,
                 layer=str(base.output.shape[1:]),
                 base_weights=model_weights_digest(base),
+                **self.scaling_key(),
             )
             features = {}
             for split in self.split_names():
                 features[split], hit = cache.get_or_compute(
                     split,
                     lambda split=split, extractor=extractor, index=index: compute_features(
-                        extractor, self.arrays(split)[index], self.config.batch_size
+                        extractor, self.arrays(split)[index], self.batch_size
                     ),
                 )
                 self.log(
@@ -618,21 +796,21 @@ class Training:
                 )
             name = f"bottleneck_{stream}"
             shape = features["train"].shape[1:]
-            model, history = self.fit(
-                lambda shape=shape, stream=stream: compile_top_model(
-                    build_top_model(shape, len(self.classes), stream)
+            model, history, facts = self.fit_recipe(
+                lambda shape=shape, stream=stream, features=features: self.top_model(
+                    shape, stream, features["train"]
                 ),
                 name,
-                self.epochs("bottleneck"),
+                self.recipe.bottleneck,
                 x=features["train"],
                 y=self.labels("train"),
-                batch_size=self.config.batch_size,
-                shuffle=True,
-                validation_data=self.validation(lambda split, features=features: features[split]),
+                validation=self.validation(lambda split, features=features: features[split]),
+                epochs=stream_epochs(self.recipe, "bottleneck", stream),
             )
             save_model(model, self.run.model_path(name))
             probabilities = model.predict(features["test"], verbose=0)
             self.record(name, probabilities, self.labels("test"), history)
+            self.note_fit(name, facts)
 
     def autoencoder_stage(self) -> None:
         """Section 3.3.4: a sparse autoencoder per stream, then SAFE-CNN on the two encoders."""
@@ -655,13 +833,13 @@ class Training:
                 )
 
             probe = build()
-            target = reconstruction_target(probe, train_images, config.batch_size)
+            target = reconstruction_target(probe, train_images, self.batch_size)
             validation = None
             if "val" in self.split_names():
                 val_images = self.arrays("val")[index]
                 validation = (
                     val_images,
-                    reconstruction_target(probe, val_images, config.batch_size),
+                    reconstruction_target(probe, val_images, self.batch_size),
                 )
             autoencoder, history = self.fit(
                 build,
@@ -669,14 +847,14 @@ class Training:
                 self.epochs("autoencoder"),
                 x=train_images,
                 y=target,
-                batch_size=config.batch_size,
+                batch_size=self.batch_size,
                 shuffle=True,
                 validation_data=validation,
             )
             save_model(autoencoder, self.run.model_path(name))
             test_images = self.arrays("test")[index]
             reconstruction = autoencoder.predict(test_images, verbose=0)
-            test_target = reconstruction_target(autoencoder, test_images, config.batch_size)
+            test_target = reconstruction_target(autoencoder, test_images, self.batch_size)
             encoder = encoder_from_autoencoder(autoencoder, stream)
             codes = encoder.predict(test_images, verbose=0)
             self.metrics[name] = {
@@ -708,7 +886,7 @@ class Training:
             self.epochs("safe_cnn"),
             x=inputs("train"),
             y=self.labels("train"),
-            batch_size=config.batch_size,
+            batch_size=self.batch_size,
             shuffle=True,
             validation_data=self.validation(inputs),
         )
@@ -716,14 +894,36 @@ class Training:
         probabilities = safe_cnn.predict(inputs("test"), verbose=0)
         self.record("safe_cnn", probabilities, self.labels("test"), history)
 
+    def top_model(self, shape: tuple, stream: str, train_features: np.ndarray) -> keras.Model:
+        """A new bottleneck top model of the recipe's head (its norm set on ``train_features``)."""
+        model = build_top_model(
+            shape, len(self.classes), stream, self.recipe.head, self.recipe.feature_norm
+        )
+        if self.recipe.feature_norm:
+            set_feature_norm(model, stream, train_features)
+        return model
+
+    def scaling_key(self) -> dict:
+        """Cache-key field of the recipe's input scaling (none for caffe: the keys it always had)."""
+        scaling = self.recipe.input_scaling
+        return {} if scaling == "caffe" else {"input_scaling": scaling}
+
     def _stream_models(self):
         """Per stream: (stream model with frozen lower layers, prefix, last block)."""
         models = {}
+        boundary = self.recipe.freeze_boundary
         for stream in STREAMS:
             base = self.conv_base(stream)
-            freeze_lower_layers(base, self.backbone)
-            prefix, last_block = split_at_freeze_boundary(base, self.backbone)
-            stream_model = build_stream_model(base, stream, len(self.classes))
+            freeze_lower_layers(base, self.backbone, boundary)
+            prefix, last_block = split_at_freeze_boundary(base, self.backbone, boundary)
+            stream_model = build_stream_model(
+                base,
+                stream,
+                len(self.classes),
+                self.recipe.head,
+                self.recipe.input_scaling,
+                self.recipe.feature_norm,
+            )
             models[stream] = (stream_model, prefix, last_block)
         return models
 
@@ -740,7 +940,7 @@ class Training:
         raw_prefix = {}
         for s in STREAMS:
             raw = keras.Input(shape=prefixes[s].input.shape[1:], name=s)
-            preprocessed = caffe_preprocess_layer(f"{s}_caffe_preprocess")(raw)
+            preprocessed = input_preprocess_layer(s, self.recipe.input_scaling)(raw)
             raw_prefix[s] = keras.Model(raw, prefixes[s](preprocessed), name=f"{s}_raw_prefix")
         inputs = {s: keras.Input(shape=prefixes[s].input.shape[1:], name=s) for s in STREAMS}
         paired = keras.Model(
@@ -756,8 +956,11 @@ class Training:
             copies=copies,
             augment_seed=self.config.seed,
             pipeline=_source_digest("deepfusenet.data.pipeline", "deepfusenet.data.augment"),
+            **self.scaling_key(),
         )
-        plain = self.cache("boundary", layer=str(boundary), prefix_weights=prefix_weights)
+        plain = self.cache(
+            "boundary", layer=str(boundary), prefix_weights=prefix_weights, **self.scaling_key()
+        )
         parts = []
         for copy in range(copies):
             names = [f"train_aug{copy}_{s}" for s in (*STREAMS, "labels")]
@@ -766,7 +969,7 @@ class Training:
                 dataset = make_paired_dataset(
                     self.dataset.splits["train"],
                     self.config.image_size,
-                    self.config.batch_size,
+                    self.batch_size,
                     shuffle=False,
                     augment=True,
                     seed=self.config.seed * 1000 + copy,
@@ -796,7 +999,7 @@ class Training:
                     lambda split=split, index=index, stream=stream: compute_features(
                         raw_prefix[stream],
                         self.arrays(split)[index],
-                        self.config.batch_size,
+                        self.batch_size,
                     ),
                 )
         return result
@@ -806,78 +1009,123 @@ class Training:
         self.require("finetune", [f"bottleneck_{s}.keras" for s in STREAMS])
         models = self._stream_models()
         features = self.boundary_features({s: models[s][1] for s in STREAMS})
-        epochs = self.epochs("finetune")
         for stream in STREAMS:
             stream_model, _, last_block = models[stream]
             name = f"finetune_{stream}"
             top = load_model(self.run.model_path(f"bottleneck_{stream}"), compile=False)
             copy_head_weights(top, stream_model, stream)
-            trainer, history = self.fit(
+            trainer, history, facts = self.fit_recipe(
                 lambda stream=stream, stream_model=stream_model, last_block=last_block: (
-                    compile_trainer(build_trainer(last_block, stream_model, stream))
+                    build_trainer(last_block, stream_model, stream)
                 ),
                 name,
-                epochs,
-                callbacks=[keras.callbacks.LearningRateScheduler(learning_rate_schedule(epochs))],
+                self.recipe.finetune,
                 x=features["train"][stream],
                 y=features["train"]["labels"],
-                batch_size=self.config.batch_size,
-                shuffle=True,
-                validation_data=(
+                validation=(
                     (features["val"][stream], features["val"]["labels"])
                     if "val" in features
                     else None
                 ),
+                epochs=stream_epochs(self.recipe, "finetune", stream),
             )
             copy_trainer_weights(trainer, stream_model, stream)
             save_model(stream_model, self.run.model_path(name))
             index = STREAMS.index(stream)
             probabilities = stream_model.predict(
-                self.arrays("test")[index], batch_size=self.config.batch_size, verbose=0
+                self.arrays("test")[index], batch_size=self.batch_size, verbose=0
             )
             self.record(name, probabilities, self.labels("test"), history)
+            self.note_fit(name, facts)
 
     def fuse_stage(self) -> None:
-        """A.14: frozen fine-tuned streams, fusion head on their embeddings -> deepfusenet.keras."""
+        """A.14: the fine-tuned streams merged -> deepfusenet.keras.
+
+        The recipe's ``fuse`` fit trains the fusion head on the frozen streams' embeddings (or
+        softmax outputs); its ``fuse_joint`` fit, when ``fuse_last_block``, then trains the head
+        together with each stream's trainable block and head on the cached boundary features.
+        """
         self.require("fuse", [f"finetune_{s}.keras" for s in STREAMS])
-        stream_models, prefixes, embedders = {}, {}, {}
+        recipe = self.recipe
+        level = recipe.fusion_level
+        n_classes = len(self.classes)
+        stream_models, prefixes, blocks, embedders, base_names = {}, {}, {}, {}, {}
         for stream in STREAMS:
             stream_model = load_model(self.run.model_path(f"finetune_{stream}"), compile=False)
             base = next(layer for layer in stream_model.layers if isinstance(layer, keras.Model))
-            prefixes[stream], last_block = split_at_freeze_boundary(base, self.backbone)
-            embedders[stream] = boundary_embedding(last_block, stream_model, stream)
+            prefixes[stream], blocks[stream] = split_at_freeze_boundary(
+                base, self.backbone, recipe.freeze_boundary
+            )
+            embedders[stream] = boundary_embedding(blocks[stream], stream_model, stream, level)
             stream_models[stream] = stream_model
+            base_names[stream] = base.name
         features = self.boundary_features(prefixes)
+        suffix = "probabilities" if level == "probabilities" else "embedding"
 
-        def embed(split):
-            return {
-                f"{s}_embedding": np.asarray(
-                    embedders[s].predict(features[split][s], batch_size=64, verbose=0),
-                    dtype=np.float32,
-                )
-                for s in STREAMS
+        def new_head():
+            if level == "probabilities":
+                return build_probability_fusion_head(n_classes)
+            return build_fusion_head(n_classes)
+
+        head, history, facts = None, {}, {}
+        if recipe.fuse is not None:
+
+            def embed(split):
+                return {
+                    f"{s}_{suffix}": np.asarray(
+                        embedders[s].predict(features[split][s], batch_size=64, verbose=0),
+                        dtype=np.float32,
+                    )
+                    for s in STREAMS
+                }
+
+            embedded = {split: embed(split) for split in features}
+            head, history, facts = self.fit_recipe(
+                new_head,
+                FUSION_HEAD,
+                recipe.fuse,
+                x=embedded["train"],
+                y=features["train"]["labels"],
+                validation=(
+                    (embedded["val"], features["val"]["labels"]) if "val" in embedded else None
+                ),
+            )
+        if recipe.fuse_last_block and recipe.fuse_joint is not None:
+            first_head = head if head is not None else new_head()
+
+            def joint_inputs(split):
+                return {f"{s}_boundary_features": features[split][s] for s in STREAMS}
+
+            joint, joint_history, joint_facts = self.fit_recipe(
+                lambda: build_joint_trainer(blocks, stream_models, first_head),
+                JOINT_TRAINER,
+                recipe.fuse_joint,
+                x=joint_inputs("train"),
+                y=features["train"]["labels"],
+                validation=(
+                    (joint_inputs("val"), features["val"]["labels"]) if "val" in features else None
+                ),
+            )
+            head = copy_joint_weights(joint, stream_models, base_names)
+            # one history: the head's epochs, then the joint ones
+            history = {
+                key: [*history.get(key, []), *joint_history.get(key, [])]
+                for key in {*history, *joint_history}
             }
-
-        embedded = {split: embed(split) for split in features}
-        head, history = self.fit(
-            lambda: compile_fusion_head(build_fusion_head(len(self.classes))),
-            "fusion_head",
-            self.epochs("fuse"),
-            x=embedded["train"],
-            y=features["train"]["labels"],
-            batch_size=self.config.batch_size,
-            shuffle=True,
-            validation_data=(
-                (embedded["val"], features["val"]["labels"]) if "val" in embedded else None
-            ),
-        )
+            facts = {"head": facts, "joint": joint_facts} if facts else {"joint": joint_facts}
+        elif head is None:
+            raise RunError(
+                f"--recipe {recipe.name}: the fusion stage trains nothing (no head fit and "
+                "--fuse-last-block off); pass --fuse-last-block"
+            )
         model = build_deepfusenet(stream_models["visual"], stream_models["thermal"], head)
         save_model(model, self.run.model_path("deepfusenet"))
         visual, thermal, _ = self.arrays("test")
         probabilities = model.predict(
-            {"visual": visual, "thermal": thermal}, batch_size=self.config.batch_size, verbose=0
+            {"visual": visual, "thermal": thermal}, batch_size=self.batch_size, verbose=0
         )
         self.record("deepfusenet", probabilities, self.labels("test"), history)
+        self.note_fit("deepfusenet", facts)
 
     def segment_stage(self) -> None:
         """The dense segmenter on the scenes (:func:`~deepfusenet.training.segment_stage.train_segmenter`).
@@ -991,7 +1239,11 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
     """
     configure_precision(config.precision)
     configure_determinism(config.seed, config.deterministic)
-    if config.batch_size <= 0 or config.image_size <= 0 or config.augmented_copies <= 0:
+    if (
+        (config.batch_size is not None and config.batch_size <= 0)
+        or config.image_size <= 0
+        or config.augmented_copies <= 0
+    ):
         raise RunError(
             f"--batch-size {config.batch_size}, --image-size {config.image_size} and "
             f"--augmented-copies {config.augmented_copies} must be positive"
@@ -1007,7 +1259,8 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
         f"run {training.run.root}: {len(training.classes)} classes {training.classes}, "
         f"pairs per split {training.dataset.counts()}, "
         f"backbone {training.backbone}, weights {training.weights_label}, {config.image_size} "
-        f"px, {config.precision}, pid {os.getpid()}, python {sys.version.split()[0]}"
+        f"px, {training.precision} (--precision {config.precision}), recipe "
+        f"{training.recipe.name}, pid {os.getpid()}, python {sys.version.split()[0]}"
     )
     metrics = training.run_all()
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB

@@ -159,3 +159,22 @@ def test_resolve_weights_passes_other_values_through(tmp_path):
     assert backbone.resolve_weights("NONE", "vgg16").label == "none"
     with pytest.raises(ValueError, match="'imagenet', 'none', 'auto'"):
         backbone.resolve_weights("imagenet21k", "vgg16")
+
+
+def test_unit_scaling_is_pixels_over_255_and_a13_freezes_sixteen_layers():
+    from deepfusenet.models.backbone import input_preprocess_layer
+
+    pixels = np.random.default_rng(0).uniform(0, 255, (2, 4, 4, 3)).astype(np.float32)
+    layer = input_preprocess_layer("visual", "unit")
+    assert layer.name == "visual_unit_preprocess" and not layer.trainable
+    np.testing.assert_allclose(np.asarray(layer(pixels)), pixels / 255.0, rtol=1e-6)
+    assert input_preprocess_layer("thermal").name == "thermal_caffe_preprocess"
+    with pytest.raises(ValueError, match="input scaling 'imagenet'"):
+        input_preprocess_layer("visual", "imagenet")
+    base = build_conv_base("vgg16", "visual", 32, weights="none")
+    # A.13: for layer in model.layers[:16]: layer.trainable = False
+    assert freeze_lower_layers(base, "vgg16", "block5_conv1") == 16
+    assert [layer.name for layer in base.layers if layer.trainable] == [
+        "block5_conv2", "block5_conv3", "block5_pool"]  # fmt: skip
+    with pytest.raises(ValueError, match="'block9_conv1' is not a layer"):
+        freeze_lower_layers(base, "vgg16", "block9_conv1")

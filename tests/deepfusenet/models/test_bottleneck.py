@@ -35,3 +35,23 @@ def test_top_model_layers():
     assert head.dropout.rate == 0.5
     assert head.predictions.dtype_policy.name == "float32"
     assert model.output.shape[1:] == (4,)
+
+
+def test_gap_head_with_feature_norm_standardises_channels_and_is_found_again(tmp_path):
+    from deepfusenet.models.bottleneck import Head, classifier_targets, set_feature_norm
+    from deepfusenet.models.model_io import load_model, save_model
+
+    features = np.random.default_rng(1).normal(300.0, 40.0, (8, 2, 2, 4)).astype(np.float32)
+    model = build_top_model((2, 2, 4), 3, "visual", pooling="gap", feature_norm=True)
+    set_feature_norm(model, "visual", features)
+    head = Head.of(model, "visual")
+    assert head.pooling == "gap" and head.norm.name == "visual_feature_norm"
+    normalised = np.asarray(head.norm(features, training=True))  # frozen: training changes nothing
+    np.testing.assert_allclose(normalised.reshape(-1, 4).mean(axis=0), 0.0, atol=1e-3)
+    np.testing.assert_allclose(normalised.reshape(-1, 4).std(axis=0), 1.0, atol=1e-2)
+    reloaded = load_model(save_model(model, tmp_path / "top.keras"))
+    assert Head.of(reloaded, "visual").pooling == "gap"
+    np.testing.assert_allclose(reloaded.predict(features, verbose=0),
+                               model.predict(features, verbose=0), rtol=1e-5)  # fmt: skip
+    assert classifier_targets(np.array([2]), 3, 0.0).tolist() == [2]
+    assert classifier_targets(np.array([2]), 3, 0.1).tolist() == [[0.0, 0.0, 1.0]]
