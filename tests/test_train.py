@@ -427,3 +427,53 @@ def test_the_registration_a_datasets_windows_were_cut_with_reaches_run_json(tiny
     assert train.main(["--data", str(data), "--out", str(out), "--epochs", "1",
                        "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
     assert json.loads((out / "run.json").read_text())["registration"] == document
+
+
+def test_recipe_is_recorded_with_the_options_that_overrode_it(tiny_sample, tmp_path):
+    from deepfusenet.training.precision import resolve_precision
+
+    out = tmp_path / "thesis"
+    assert train.main(["--data", str(tiny_sample), "--out", str(out), "--recipe", "thesis",
+                       "--epochs", "1", "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
+    run = json.loads((out / "run.json").read_text())
+    recipe = run["recipe"]
+    assert recipe["name"] == "thesis" and recipe["input_scaling"] == "unit"
+    assert recipe["bottleneck"]["optimizer"] == "sgd" and recipe["bottleneck"]["epochs"] == 1
+    assert recipe["bottleneck"]["batch_size"] == 8  # --batch-size 8 beat the listing's 16
+    assert recipe["sources"]["batch_size"] == "--batch-size"
+    assert recipe["sources"]["bottleneck_epochs"] == "--epochs or --bottleneck-epochs"
+    assert (run["precision"], run["precision_requested"]) == ("fp32", "fp32")
+    assert json.loads((out / "args.json").read_text())["recipe"] == "thesis"
+    assert json.loads((out / "metrics.json").read_text())["bottleneck_visual"]["fit"] == {
+        "epochs": 1, "epochs_trained": 1}  # fmt: skip
+
+    out = tmp_path / "kit"  # the default recipe, precision auto
+    assert train.main(["--data", str(tiny_sample), "--out", str(out), "--epochs", "2",
+                       "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
+    run = json.loads((out / "run.json").read_text())
+    assert run["recipe"]["name"] == "kit" and run["recipe"]["head"] == "gap"
+    assert run["precision_requested"] == "auto"
+    assert run["precision"] == resolve_precision("auto")
+    fit = json.loads((out / "metrics.json").read_text())["bottleneck_thermal"]["fit"]
+    assert 1 <= fit["best_epoch"] <= 2 and fit["epochs_trained"] == 2
+    assert not list((out / "checkpoints").glob("*-best.*"))  # gone with the stage's checkpoints
+
+
+def test_a_run_from_before_recipes_resumes_with_the_legacy_recipe(tiny_sample, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert train.main(["--data", str(tiny_sample), "--out", str(out), "--recipe", "legacy",
+                       "--epochs", "1", "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
+    before = ("recipe", "head", "weight_decay", "label_smoothing", "patience", "fuse_last_block",
+              "thesis_slips")  # fmt: skip
+    args = json.loads((out / "args.json").read_text())
+    (out / "args.json").write_text(json.dumps({k: v for k, v in args.items() if k not in before}))
+    run = json.loads((out / "run.json").read_text())
+    for key in ("recipe", "precision_requested"):
+        run.pop(key)
+    (out / "run.json").write_text(json.dumps(run))
+    capsys.readouterr()
+    assert train.main(["--resume", "--out", str(out)]) == 0  # not refused as a "kit" run
+    assert "stage bottleneck: already finished" in capsys.readouterr().out
+    assert json.loads((out / "args.json").read_text())["recipe"] == "legacy"
+    assert train.main(["--resume", "--out", str(out), "--recipe", "kit"]) == 2
+    assert "--recipe 'kit' (recorded: 'legacy')" in capsys.readouterr().err

@@ -9,7 +9,13 @@ folder, so a later stage can be run alone on a run that has the earlier ones):
    SAFE-CNN on the two frozen encoders -> ``safe_cnn.keras``.
 3. ``finetune`` (A.13): per stream, head from the bottleneck stage, last conv block unfrozen,
    trained on cached freeze-boundary features of augmented copies -> ``finetune_*.keras``.
-4. ``fuse`` (A.14): the two fine-tuned streams merged -> ``deepfusenet.keras``.
+4. ``fuse`` (A.14): the two fine-tuned streams merged -> ``deepfusenet.keras`` (a fusion head on
+   the frozen streams' embeddings and/or a joint fit with each stream's last block,
+   ``history.json["deepfusenet_fusion_joint"]``).
+
+How stages 1, 3 and 4 train (optimisers, rates, epochs, heads, input scaling, best epoch, early
+stopping) is the run's recipe (:mod:`deepfusenet.training.recipe`, ``run.json["recipe"]``); each
+fit's epochs and restored best epoch go into ``metrics.json[<model>]["fit"]``.
 5. ``segment``: the dense two-stream segmenter (:mod:`deepfusenet.training.segment_stage`) on a
    scene dataset, split by scene -> ``segmenter.keras``; its threshold (chosen on the validation
    scenes), crop, modality dropout, precision and split go into ``run.json``. It needs none of
@@ -1147,11 +1153,10 @@ class Training:
                 ),
             )
             head = copy_joint_weights(joint, stream_models, base_names)
-            # one history: the head's epochs, then the joint ones
-            history = {
-                key: [*history.get(key, []), *joint_history.get(key, [])]
-                for key in {*history, *joint_history}
-            }
+            if history:  # the head's fit is deepfusenet's history, the joint fit its own
+                self.history[f"deepfusenet_{JOINT_TRAINER}"] = joint_history
+            else:
+                history = joint_history
             facts = {"head": facts, "joint": joint_facts} if facts else {"joint": joint_facts}
         elif head is None:
             raise RunError(
