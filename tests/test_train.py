@@ -73,6 +73,11 @@ def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch,
 
     history = json.loads((out / "history.json").read_text())
     assert len(history["deepfusenet"]["loss"]) == 2
+    # the kit recipe's fine-tuning never ends below the bottleneck head it starts from (on val)
+    metrics = json.loads((out / "metrics.json").read_text())
+    for stream in ("visual", "thermal"):
+        start = metrics[f"bottleneck_{stream}"]["fit"]["best_val_accuracy"]
+        assert metrics[f"finetune_{stream}"]["fit"]["best_val_accuracy"] >= start - 1e-6
     assert all(len(history[k]["loss"]) == 2 for k in ("bottleneck_visual", "finetune_thermal"))
     run = json.loads((out / "run.json").read_text())
     assert run["classes"] == ["grass", "non_vegetation", "trees", "vegetation"]

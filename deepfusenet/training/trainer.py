@@ -543,7 +543,12 @@ class Training:
             previous = read_json(root / "args.json")
             if previous is None:
                 raise RunError(f"--resume: {root} holds no args.json; it is not a train.py run")
-            previous = {"recipe": RECIPE_BEFORE_RECIPES, "head": None, **previous}
+            previous = {
+                "recipe": RECIPE_BEFORE_RECIPES,
+                "head": None,
+                "thesis_slips": False,
+                **previous,
+            }
             invariants = RESUME_INVARIANTS
             if "segment" in self.stages:
                 invariants += SEGMENT_RESUME_INVARIANTS
