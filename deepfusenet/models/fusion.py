@@ -27,6 +27,7 @@ trainable), and :func:`copy_joint_weights` writes the trained layers back into t
 from __future__ import annotations
 
 import keras
+import numpy as np
 from keras import layers
 
 from deepfusenet.models.bottleneck import HEAD_DROPOUT, HEAD_UNITS, Head, compile_classifier
@@ -219,6 +220,58 @@ def copy_joint_weights(
             if name in present:
                 saved_layer(model, name).set_weights(saved_layer(joint, name).get_weights())
     return saved_layer(joint, FUSION_HEAD)
+
+
+#: offset that keeps the copied stream logits positive through ``fusion_fc1``'s relu
+LOGIT_OFFSET = 100.0
+
+
+def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, keras.Model]):
+    """Start a ``features`` fusion head as the product of the two streams' softmax outputs.
+
+    The first K units of ``fusion_fc1`` compute the visual stream's logits plus
+    :data:`LOGIT_OFFSET` (its ``<stream>_predictions`` kernel applied to its embedding), the next
+    K the thermal stream's; ``predictions`` adds the two per class, so the head starts out as
+    ``softmax(z_visual + z_thermal)`` (the offsets cancel in the softmax) and training moves on
+    from the streams' own decision instead of from random weights. The other units keep their
+    random initialisation with zero weight into ``predictions``, free to learn.
+
+    Parameters
+    ----------
+    fusion_head : :func:`build_fusion_head` with ``fusion_fc1`` of at least 2K units
+    stream_models : ``{stream: fine-tuned stream model}`` (their heads give the logits)
+
+    Raises
+    ------
+    ValueError
+        A ``probabilities`` head, or ``fusion_fc1`` narrower than 2K units.
+    """
+    fc1, predictions = saved_layer(fusion_head, FUSION_FC1), saved_layer(fusion_head, PREDICTIONS)
+    kernel, bias = (np.array(w) for w in fc1.get_weights())
+    out_kernel, out_bias = (np.array(w) for w in predictions.get_weights())
+    n_classes = out_kernel.shape[1]
+    if fusion_level(fusion_head) != "features" or kernel.shape[1] < 2 * n_classes:
+        raise ValueError(
+            f"init_fusion_from_streams needs a features fusion head with >= {2 * n_classes} "
+            f"fusion_fc1 units; got {fusion_level(fusion_head)} with {kernel.shape[1]}"
+        )
+    width = kernel.shape[0] // 2
+    out_kernel[:] = 0.0
+    out_bias[:] = 0.0
+    for index, stream in enumerate(("visual", "thermal")):
+        stream_kernel, stream_bias = Head.of(
+            stream_models[stream], stream
+        ).predictions.get_weights()
+        rows, units = (
+            slice(index * width, (index + 1) * width),
+            slice(index * n_classes, (index + 1) * n_classes),
+        )
+        kernel[:, units] = 0.0
+        kernel[rows, units] = stream_kernel
+        bias[units] = stream_bias + LOGIT_OFFSET
+        out_kernel[units, :] = np.eye(n_classes)
+    fc1.set_weights([kernel, bias])
+    predictions.set_weights([out_kernel, out_bias])
 
 
 def compile_fusion_head(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:

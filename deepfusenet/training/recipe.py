@@ -135,6 +135,9 @@ class Recipe:
         own boundary, ``block4_pool`` for VGG16)
     fusion_level : ``features`` (the streams' 256-unit embeddings -> Dense 256 -> Dropout ->
         softmax) or ``probabilities`` (A.14: the softmax outputs -> Dense(K) relu -> softmax)
+    fusion_init : ``streams``: the ``features`` fusion head starts as the product of the two
+        streams' softmax outputs (:func:`deepfusenet.models.fusion.init_fusion_from_streams`);
+        ``random``: Keras' initialisation
     fuse_last_block : the fusion stage also trains each stream's trainable block and head jointly
         (``fuse_joint``)
     thesis_slips : reproduce A.14's slip (the infrared stream trains ~1 epoch)
@@ -149,6 +152,7 @@ class Recipe:
     feature_norm: bool
     freeze_boundary: str | None
     fusion_level: str
+    fusion_init: str
     fuse_last_block: bool
     bottleneck: FitRecipe
     finetune: FitRecipe
@@ -169,6 +173,7 @@ KIT = Recipe(
     feature_norm=True,
     freeze_boundary=None,
     fusion_level="features",
+    fusion_init="streams",
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -179,8 +184,8 @@ KIT = Recipe(
         warmup_epochs=2, patience=5, restore_best=True, initial_candidate=True,
     ),
     fuse=FitRecipe(
-        "adamw", 1e-3, epochs=30, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=8, restore_best=True,
+        "adamw", 1e-4, epochs=30, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
+        patience=8, restore_best=True, initial_candidate=True,
     ),
     fuse_joint=FitRecipe(
         "adamw", 5e-6, epochs=4, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -194,6 +199,7 @@ THESIS = Recipe(
     feature_norm=False,
     freeze_boundary=THESIS_FREEZE_BOUNDARY,
     fusion_level="probabilities",
+    fusion_init="random",
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "sgd", 1e-5, epochs=50, batch_size=16, momentum=0.95, nesterov=True, decay=1e-6
@@ -209,6 +215,7 @@ LEGACY = Recipe(
     feature_norm=False,
     freeze_boundary=None,
     fusion_level="features",
+    fusion_init="random",
     fuse_last_block=False,
     bottleneck=FitRecipe("rmsprop", 1e-4, epochs=10, batch_size=16),
     finetune=FitRecipe("sgd", 5e-4, epochs=4, batch_size=16, momentum=0.5, step_schedule=True),

@@ -89,6 +89,7 @@ from deepfusenet.models.fusion import (
     build_joint_trainer,
     build_probability_fusion_head,
     copy_joint_weights,
+    init_fusion_from_streams,
 )
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.training.best_epoch import BestEpoch, restore_best
@@ -1116,7 +1117,10 @@ class Training:
         def new_head():
             if level == "probabilities":
                 return build_probability_fusion_head(n_classes)
-            return build_fusion_head(n_classes)
+            head = build_fusion_head(n_classes)
+            if recipe.fusion_init == "streams":
+                init_fusion_from_streams(head, stream_models)
+            return head
 
         head, history, facts = None, {}, {}
         if recipe.fuse is not None:

@@ -107,3 +107,25 @@ def test_joint_trainer_trains_block5_and_copies_it_back_into_the_streams(tmp_pat
     target = saved_layer(conv_base_of(models["visual"]), "block5_conv3")
     np.testing.assert_array_equal(target.get_weights()[0], kernel.get_weights()[0])
     assert fused.name == "fusion_head"
+
+
+def test_fusion_head_can_start_as_the_product_of_the_streams_softmax():
+    from deepfusenet.models.bottleneck import Head
+    from deepfusenet.models.fusion import init_fusion_from_streams, stream_embedding
+
+    models = streams()
+    head = build_fusion_head(4)
+    init_fusion_from_streams(head, models)
+    rng = np.random.default_rng(3)
+    pair = {k: rng.uniform(0, 255, (3, SIZE, SIZE, 3)).astype(np.float32) for k in models}
+    logits = 0.0
+    embeddings = {}
+    for stream, model in models.items():
+        embeddings[f"{stream}_embedding"] = stream_embedding(model, stream).predict(
+            pair[stream], verbose=0
+        )
+        kernel, bias = Head.of(model, stream).predictions.get_weights()
+        logits = logits + embeddings[f"{stream}_embedding"] @ kernel + bias
+    expected = np.exp(logits - logits.max(axis=1, keepdims=True))
+    expected /= expected.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(head.predict(embeddings, verbose=0), expected, atol=1e-5)
