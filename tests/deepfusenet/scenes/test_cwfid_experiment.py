@@ -56,8 +56,10 @@ def test_training_config_is_the_old_train_command(tmp_path):
 
     work = tmp_path / "work"
     config = train_config(build_parser().parse_args(["--work", str(work), "--weights", "W.h5"]))
-    # what the experiment used to run as `python train.py ...` in a subprocess
-    old = ["--data", str(work / "patches"), "--out", str(work / "run"), "--weights", "W.h5",
+    # what the experiment used to run as `python train.py ...` in a subprocess (train.py's recipe
+    # then is today's --recipe legacy)
+    old = ["--recipe", "legacy", "--data", str(work / "patches"), "--out", str(work / "run"),
+           "--weights", "W.h5",
            "--image-size", "32", "--batch-size", "32", "--stages", "bottleneck", "finetune",
            "fuse", "--bottleneck-epochs", "8", "--finetune-epochs", "2", "--fuse-epochs", "4",
            "--augmented-copies", "1"]  # fmt: skip
