@@ -430,7 +430,11 @@ def _kill_9_after_first_epoch(command: list[str], env: dict[str, str], record) -
 @pytest.mark.parametrize("stage", sorted(KILL_CASES))
 def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, scene_sample,
                                                            tmp_path):  # fmt: skip
-    """A real SIGKILL after the stage's first finished epoch; then ``--resume --out RUN`` alone."""
+    """A real SIGKILL after the stage's first finished epoch; then ``--resume --out RUN`` alone.
+
+    The resumed run ends with the histories and metrics of the same command run straight
+    (deterministic mode, the default): each epoch's crops are drawn from (seed, epoch) alone.
+    """
     import subprocess
 
     options, watched, histories = KILL_CASES[stage]
@@ -453,6 +457,16 @@ def test_kill_9_mid_stage_then_resume_alone_loses_no_epoch(stage, tiny_sample, s
         assert len(history[name][key]) == epochs  # every epoch, the killed run's included
     state = json.loads((out / "state.json").read_text())
     assert state["completed_stages"] == [stage]
+
+    straight = tmp_path / "straight"
+    assert train.main(["--data", str(data), "--out", str(straight), "--weights", "none", "--quiet",
+                       *options]) == 0  # fmt: skip
+    assert json.loads((straight / "history.json").read_text()) == history
+    scores = {run: json.loads((run / "metrics.json").read_text()) for run in (out, straight)}
+    for run in scores.values():
+        for name in histories:
+            run[name].pop("seconds", None)  # wall-clock times of the run, not its results
+    assert scores[straight] == scores[out]
 
 
 # epochs of the models killed (one per stage) and of the others, which only need to exist

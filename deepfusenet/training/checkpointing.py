@@ -14,9 +14,10 @@ seeds (the shuffle order) and the layers' seed generators (dropout) set from tha
 file keeps weights and optimizer state but not the seed generators' states, and a resumed process
 starts with fresh global seeds, so without this a resumed run would shuffle and drop out
 differently from an uninterrupted one; with it, the two give the same metrics (deterministic ops).
-The segment stage passes no seed: its input is one endless stream of random crops, which a
-resumed run draws anew (seed + 1000 x epochs done), so after a kill its later epochs see other
-crops than an uninterrupted run's; weights, optimizer state and history still resume exactly.
+An input that is itself random (the segment stage's endless stream of random crops) is given as
+a function of the epoch (``fit_kwargs=lambda epoch: {...}``) returning that epoch's input, drawn
+from (seed, epoch) alone, so a resumed run sees the crops an uninterrupted one would; a killed and
+resumed segment stage thus ends with the same history and metrics too.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def fit_resumable(
     name: str,
     epochs: int,
     resume: bool,
-    fit_kwargs: dict,
+    fit_kwargs: dict | Callable[[int], dict],
     callbacks: list | None = None,
     log: Callable[[str], None] = print,
     seed: int | None = None,
@@ -103,7 +104,9 @@ def fit_resumable(
     folder, name : where the checkpoints of this model live
     epochs : total number of epochs the stage trains (finished ones included)
     resume : continue from the checkpoint of ``name`` if one exists
-    fit_kwargs : passed to ``model.fit`` (x, y, validation_data, batch_size, ...)
+    fit_kwargs : passed to ``model.fit`` (x, y, validation_data, batch_size, ...), or (with a
+        ``seed`` only) a function of the epoch (0-based) returning them for that epoch, for an
+        input drawn at random per epoch (a fresh ``tf.data`` stream each epoch)
     callbacks : extra callbacks (the checkpoint callback is added last)
     seed : when given, the build and each epoch are seeded from (seed, name, epoch), one
         ``model.fit`` call per epoch, so that a resumed fit repeats an uninterrupted one (see
@@ -117,10 +120,14 @@ def fit_resumable(
 
     Raises
     ------
+    TypeError
+        ``fit_kwargs`` is a function but ``seed`` is None (one ``fit`` takes one input).
     CheckpointMissingError
         ``resume`` and the record ``<name>.json`` exists but its model file does not (restarting
         would silently lose the recorded epochs; delete the record to restart deliberately).
     """
+    if callable(fit_kwargs) and seed is None:
+        raise TypeError(f"fit_resumable({name!r}): fit_kwargs per epoch needs a seed")
     state = checkpoint_state(folder, name) if resume else None
     if state is not None:
         model_path = Path(folder) / str(state.get("model_file"))
@@ -147,6 +154,7 @@ def fit_resumable(
         else:
             for epoch in range(initial_epoch, epochs):
                 reseed(model, epoch_seed(seed, name, epoch))
-                model.fit(**fit_kwargs, epochs=epoch + 1, initial_epoch=epoch, callbacks=every)
+                kwargs = fit_kwargs(epoch) if callable(fit_kwargs) else fit_kwargs
+                model.fit(**kwargs, epochs=epoch + 1, initial_epoch=epoch, callbacks=every)
         history = checkpoint.history
     return model, history

@@ -11,7 +11,9 @@
 3. after every epoch :class:`ValidationIoU` predicts the FULL validation frames, computes the
    pooled IoU at 0.5 and saves the model of the best epoch (``segmenter_best.keras``); every
    epoch is checkpointed with its optimizer state (:mod:`deepfusenet.training.checkpointing`), so
-   ``resume=True`` continues an interrupted run after its last finished epoch;
+   ``resume=True`` continues an interrupted run after its last finished epoch; each epoch's crops,
+   augmentation and modality dropout are drawn from (seed, epoch) alone, so a resumed run ends
+   as an uninterrupted one would (with deterministic ops);
 4. the operating threshold is the grid value of highest pooled IoU on the validation frames;
 5. pooled TPR, FPR, precision, IoU, F1 (and FP/TP) on the full test frames at that threshold
    (:mod:`preprocessing.metrics`); curves and overlays go to ``OUT/plots/``; the best model is
@@ -42,7 +44,7 @@ from deepfusenet.data.scene_pipeline import (
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.models.segmenter import build_segmenter
 from deepfusenet.models.segmenter_loss import BceDiceLoss
-from deepfusenet.training.checkpointing import checkpoint_state, fit_resumable
+from deepfusenet.training.checkpointing import checkpoint_state, epoch_seed, fit_resumable
 from deepfusenet.training.trainer import configure_precision
 from preprocessing import metrics
 from preprocessing.figures import save_figure
@@ -52,6 +54,8 @@ from preprocessing.scene_io import overlay
 MODEL_FILE = "segmenter.keras"
 BEST_FILE = "segmenter_best.keras"
 CHECKPOINT_NAME = "segmenter"
+#: The name the training crops' per-epoch seeds are derived under (checkpointing.epoch_seed).
+CROPS_SEED_NAME = "segmenter/crops"
 #: Threshold grid searched on the validation frames (as the window classifier's, cwfid_experiment).
 THRESHOLD_GRID = tuple(float(t) for t in np.round(np.arange(0.05, 0.951, 0.05), 2))
 
@@ -74,7 +78,7 @@ class SegmentConfig:
     modality_dropout : chance in [0, 1] that a training sample loses one stream
     precision : ``fp32`` or ``bf16`` (mixed bfloat16)
     resume : continue after the last finished epoch of ``out/checkpoints``
-    seed : crops, augmentation and initialisation
+    seed : initialisation; with the epoch, each epoch's crops, augmentation, modality dropout
     augment : augmentation ranges, or None
     overlays : number of test frames drawn in ``plots/``
     registration : a ``reg.json`` (``python -m preprocessing.register``) warping every thermal
@@ -258,16 +262,25 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
         checkpoints = out / "checkpoints"
         checkpoints.mkdir(parents=True, exist_ok=True)
         state = checkpoint_state(checkpoints, CHECKPOINT_NAME) if config.resume else None
-        epochs_done = int(state["epochs_done"]) if state else 0
         best_so_far = max(state["history"].get("val_iou", [-1.0])) if state else -1.0
-        dataset = training_dataset(
-            split["train"],
-            crop=config.crop,
-            batch_size=config.batch_size,
-            seed=config.seed + 1000 * epochs_done,  # a resumed run draws new crops
-            augment=config.augment,
-            modality_dropout=config.modality_dropout,
-        )
+
+        def epoch_input(epoch: int) -> dict:
+            # each epoch's crops, augmentation and modality dropout from (seed, epoch) alone, so
+            # that a resumed run trains on the batches an uninterrupted one would
+            batches = training_dataset(
+                split["train"],
+                crop=config.crop,
+                batch_size=config.batch_size,
+                seed=epoch_seed(config.seed, CROPS_SEED_NAME, epoch),
+                augment=config.augment,
+                modality_dropout=config.modality_dropout,
+            )
+            return {
+                "x": batches,
+                "steps_per_epoch": config.steps_per_epoch,
+                "shuffle": False,  # the crops are drawn at random already
+                "verbose": 0,
+            }
 
         def build() -> keras.Model:
             keras.utils.set_random_seed(int(config.seed))
@@ -293,14 +306,10 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
             name=CHECKPOINT_NAME,
             epochs=config.epochs,
             resume=config.resume,
-            fit_kwargs={
-                "x": dataset,
-                "steps_per_epoch": config.steps_per_epoch,
-                "shuffle": False,  # the crops are drawn at random already
-                "verbose": 0,
-            },
+            fit_kwargs=epoch_input,
             callbacks=[validation],
             log=log,
+            seed=config.seed,
         )
         timings["train"] = time.perf_counter() - started
         model = load_model(out / BEST_FILE, compile=False)
