@@ -3,7 +3,7 @@ traceback, and nothing left under its output path.
 
 Inputs: 0-byte and truncated PNG/JPEG, a PNG header claiming 100000 x 100000 pixels, a text file
 named .png, float thermal frames with NaN/inf, wrong channel counts, mismatched sizes, a folder
-where a file is expected, an empty folder, a non-UTF-8 file name, JSON with missing keys or wrong
+where a file is expected (also given to the runtime with a valid tiny ONNX model), an empty folder, a non-UTF-8 file name, JSON with missing keys or wrong
 shapes, bad numbers. Each case runs the command's ``main(argv)`` in this process (the command
 lines' own entry points), so the suite pays no interpreter start per case.
 """
@@ -96,7 +96,8 @@ def bad(tmp_path_factory) -> dict[str, Path]:
     nan_thermal[0, 0], nan_thermal[0, 1] = np.nan, np.inf
     cv2.imwrite(str(root / "nan_thermal.tiff"), nan_thermal)
     paths["nan_thermal.tiff"] = root / "nan_thermal.tiff"
-    for name, image in (("good.png", good), ("small.png", good[:24, :32, 1])):
+    for name, image in (("good.png", good), ("small.png", good[:24, :32, 1]),
+                        ("rgb16.png", np.full((48, 64, 3), 3000, np.uint16))):  # fmt: skip
         cv2.imwrite(str(root / name), image)
         paths[name] = root / name
     return paths
@@ -354,3 +355,79 @@ def test_every_command_refuses_bad_input_with_exit_2(case, bad, tmp_path, capsys
     pair_folder(tmp_path / "pairs", bad["truncated.png"].read_bytes())
     module, argv, out, named = _cases(bad, tmp_path)[case]
     check_refused(module, argv, out, named, capsys)
+
+
+# --- the runtime with a valid (tiny, hand-built) ONNX model: broken frames -------------------
+@pytest.fixture(scope="module")
+def tiny_onnx(tmp_path_factory) -> Path:
+    """A valid window-classifier export, 8 x 8 windows (tests/deepfusenet/runtime/test_runtime)."""
+    from tests.deepfusenet.runtime.test_runtime import write_colour_model
+
+    return write_colour_model(tmp_path_factory.mktemp("model") / "colour.onnx")
+
+
+RUNTIME_FRAME_CASES = {
+    # case: (visual bytes key or None, ir bytes key or None, what the error says); the broken
+    # frame is s1, the second of three, so a runtime writing frame by frame would leave s0's
+    "visual 0-byte": ("empty.png", None, "cannot be decoded"),
+    "visual truncated PNG": ("truncated.png", None, "no IEND"),
+    "visual 100000 x 100000 header": ("huge.png", None, "cannot be decoded"),
+    "ir 0-byte": (None, "empty.png", "cannot be decoded"),
+    "ir truncated PNG": (None, "truncated.png", "no IEND"),
+    "ir NaN/inf float TIFF": (None, "nan_thermal.tiff", "pixel type float32"),
+    "ir 16-bit 3-channel": (None, "rgb16.png", "multi-channel thermal frames must be 8-bit"),
+    "ir colour photograph": (None, "good.png", "colour photograph"),
+    "ir other size": (None, "small.png", "is 32x24 px"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RUNTIME_FRAME_CASES))
+def test_runtime_with_a_valid_model_refuses_a_broken_frame(case, bad, tiny_onnx, tmp_path, capsys):
+    visual_key, ir_key, said = RUNTIME_FRAME_CASES[case]
+    visual = None if visual_key is None else bad[visual_key].read_bytes()
+    ir = None if ir_key is None else bad[ir_key].read_bytes()
+    suffix = Path(ir_key or "x.png").suffix
+    root = scene_folder(tmp_path / "scenes", visual, ir, ir_name=f"s1{suffix}")
+    out = tmp_path / "out" / "masks"
+    broken = root / ("visual/s1.png" if visual_key else f"ir/s1{suffix}")
+    err = check_refused("deepfusenet.runtime.vegetation_runtime", ["--model", tiny_onnx,
+                        "--visual", root / "visual", "--thermal", root / "ir", "--out", out],
+                        tmp_path / "out", broken, capsys)  # fmt: skip
+    assert said in err
+    if ir_key == "small.png":  # both frames of the pair named
+        assert str(root / "visual" / "s1.png") in err
+
+
+def test_runtime_refuses_a_folder_where_a_frame_is_expected(bad, tiny_onnx, tmp_path, capsys):
+    out = tmp_path / "out"
+    err = check_refused("deepfusenet.runtime.vegetation_runtime", ["--model", tiny_onnx,
+                        "--visual", bad["folder.png"], "--thermal", bad["good.png"], "--out",
+                        out], out, bad["folder.png"], capsys)  # fmt: skip
+    assert "both be files or both be folders" in err
+    root = scene_folder(tmp_path / "scenes")
+    (root / "visual" / "s1.png").unlink()
+    (root / "visual" / "s1.png").mkdir()  # a folder named like the frame in a folder of frames
+    err = check_refused("deepfusenet.runtime.vegetation_runtime", ["--model", tiny_onnx,
+                        "--visual", root / "visual", "--thermal", root / "ir", "--out", out],
+                        out, root / "visual", capsys)  # fmt: skip
+    assert "s1.png" in err
+
+
+def test_runtime_refusal_leaves_an_earlier_runs_masks_as_they_were(bad, tiny_onnx, tmp_path,
+                                                                   capsys):  # fmt: skip
+    root = scene_folder(tmp_path / "scenes", ir=bad["truncated.png"].read_bytes())
+    out = tmp_path / "out"
+    argv = ["--model", tiny_onnx, "--visual", root / "visual", "--thermal", root / "ir", "--out",
+            out]  # fmt: skip
+    out.mkdir()
+    (out / "s0_mask.png").write_bytes(b"an earlier run's mask")
+    check_refused("deepfusenet.runtime.vegetation_runtime", argv, out, root / "ir" / "s1.png",
+                  capsys)  # fmt: skip
+    assert (out / "s0_mask.png").read_bytes() == b"an earlier run's mask"
+    cv2.imwrite(str(root / "ir" / "s1.png"), np.full((48, 64), 170, np.uint8))  # repaired
+    assert _call("deepfusenet.runtime.vegetation_runtime", [str(a) for a in argv]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"s{i}_{kind}.png" for i in range(3) for kind in ("mask", "overlay")]
+        + ["timing.csv", "timing.json"]
+    )  # the staging folder is gone, every frame's files moved in
+    assert cv2.imread(str(out / "s0_mask.png"), cv2.IMREAD_UNCHANGED).shape == (48, 64)

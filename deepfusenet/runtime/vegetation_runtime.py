@@ -42,9 +42,12 @@ import argparse
 import csv
 import io
 import json
+import shutil
 import sys
+import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -400,13 +403,66 @@ def process_frames(
     thermal frame onto its visual frame before inference (timed with the unwrap); an O-D rig's
     registration unwraps both frames itself, so it cannot be combined with ``unwrapper``.
     ``registration_source`` says where it came from in ``timing.json`` (:func:`model_registration`).
+    All or nothing: the files are written into a hidden folder of ``out_dir`` and moved into it
+    once every frame has passed (:func:`staged_folder`), so a bad frame leaves ``out_dir`` as it
+    was.
+
+    Raises
+    ------
+    ValueError
+        A frame that cannot be read (naming its file), a visual and a thermal frame of different
+        sizes after unwrapping and registration (naming both files), or a registration and an
+        unwrapper together.
     """
     if registration is not None and registration.omni is not None and unwrapper is not None:
         raise ValueError(
             f"registration {registration.path} is an O-D rig's: it unwraps both frames with each "
             "camera's calibration itself; drop --calib / --donut-centre / --geometry"
         )
+    with staged_folder(out_dir) as staging:
+        timings = _process_into(
+            runtime, pairs, staging, unwrapper, registration, window, stride, label_region,
+            threshold, echo,
+        )  # fmt: skip
+        write_timings(staging, timings, runtime, registration, registration_source)
+    return timings
+
+
+@contextmanager
+def staged_folder(out_dir: Path) -> Iterator[Path]:
+    """Yield a hidden folder inside ``out_dir`` to write; on success move its files into
+    ``out_dir``, on error remove it and every folder it created, so a frame that fails midway
+    leaves ``out_dir`` as it was (no masks of the frames before it)."""
+    out_dir = Path(out_dir)
+    created = next((p for p in (*reversed(out_dir.parents), out_dir) if not p.exists()), None)
     out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir))
+    try:
+        yield staging
+        for path in sorted(staging.iterdir()):
+            path.replace(out_dir / path.name)
+    except BaseException:
+        if created is not None:
+            shutil.rmtree(created, ignore_errors=True)
+        raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _check_same_grid(name, visual, thermal, visual_path, thermal_path) -> None:
+    if thermal is not None and visual.shape[:2] != thermal.shape[:2]:
+        (vh, vw), (th, tw) = visual.shape[:2], thermal.shape[:2]
+        raise ValueError(
+            f"frame {name}: visual {visual_path} is {vw}x{vh} px but thermal {thermal_path} is "
+            f"{tw}x{th} px; give registered frames of one pixel grid (--registration reg.json "
+            "from python -m preprocessing.register)"
+        )
+
+
+def _process_into(
+    runtime, pairs, out_dir, unwrapper, registration, window, stride, label_region, threshold,
+    echo,
+) -> list[FrameTiming]:  # fmt: skip
     timings = []
     for name, visual_path, thermal_path in pairs:
         start = time.perf_counter()
@@ -417,6 +473,7 @@ def process_frames(
             visual, thermal = unwrapper(name, visual, thermal)
         if registration is not None:
             visual, thermal = aligned_pair(visual, thermal, registration, frame=name)
+        _check_same_grid(name, visual, thermal, visual_path, thermal_path)
         unwrap_done = time.perf_counter()
         probability = runtime.probability_map(
             visual, thermal, window=window, stride=stride, label_region=label_region
@@ -446,7 +503,6 @@ def process_frames(
                 f"{timing.write_s * 1e3:.0f} ms, total {timing.total_s * 1e3:.0f} ms"
                 + (" (thermal missing: fed the training fill pixel)" if thermal is None else "")
             )
-    write_timings(out_dir, timings, runtime, registration, registration_source)
     return timings
 
 
