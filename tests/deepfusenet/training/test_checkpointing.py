@@ -92,3 +92,37 @@ def test_a_record_without_its_model_file_is_an_error_not_a_restart(tmp_path):
         run(True, recorder)
     assert recorder.begun == []  # nothing was trained from scratch
     assert checkpoint_state(tmp_path, "m")["epochs_done"] == 2  # the record is kept
+
+
+def test_an_input_drawn_per_epoch_resumes_as_a_straight_fit(tmp_path):
+    # each epoch trains on its own batches (as the segment stage's random crops): resumed after
+    # a crash in epoch 2, the fit asks for epochs 2, 3 only and ends with the straight history
+    rng = np.random.default_rng(0)
+    xs, ys = rng.normal(size=(4, 8, 4)), rng.integers(0, 2, (4, 8))
+    asked: list[int] = []
+
+    def epoch_input(epoch):
+        asked.append(epoch)
+        return {"x": xs[epoch], "y": ys[epoch], "batch_size": 4, "shuffle": False, "verbose": 0}
+
+    def run(folder, resume, recorder):
+        return fit_resumable(
+            build, folder=folder, name="m", epochs=4, resume=resume, fit_kwargs=epoch_input,
+            callbacks=[recorder], log=lambda _: None, seed=3,
+        )  # fmt: skip
+
+    _, straight = run(tmp_path / "straight", False, RecordEpochs())
+    assert asked == [0, 1, 2, 3]
+    asked.clear()
+    with pytest.raises(Interrupt):
+        run(tmp_path / "killed", False, RecordEpochs(crash_after=2))
+    asked.clear()
+    _, resumed = run(tmp_path / "killed", True, RecordEpochs())
+    assert asked == [2, 3]
+    assert resumed == straight
+
+
+def test_an_input_per_epoch_needs_a_seed(tmp_path):
+    with pytest.raises(TypeError, match="needs a seed"):
+        fit_resumable(build, folder=tmp_path, name="m", epochs=1, resume=False,
+                      fit_kwargs=lambda epoch: {}, log=lambda _: None)  # fmt: skip
