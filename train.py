@@ -47,6 +47,16 @@ EPOCH_OPTIONS = ("bottleneck", "autoencoder", "safe_cnn", "finetune", "fuse", "s
 COMPARE = "--compare"
 
 
+class DefaultsUnlessNoneFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default, except ``None`` (those options take the recipe's value and
+    their help says so)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None:
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line of train.py."""
     from deepfusenet.training.recipe import HEADS, RECIPES
@@ -59,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
             "SAFE-CNN (3.3.4), fine-tuned streams (A.13), the merged DeepFuseNet (A.14) and the "
             "dense two-stream segmenter (segment)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsUnlessNoneFormatter,
         epilog=(
             f"comparison: python train.py {COMPARE} RUN --scenes DIR [--out DIR ...] is handed, "
             "whole, to deepfusenet.scenes.compare before this parser runs (its options: "
@@ -107,8 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
         default="kit",
         choices=RECIPES,
         help="how the bottleneck, finetune and fuse stages train: kit (recommended, few hundred "
-        "pairs), thesis (A.11-A.14 as written) or legacy (train.py before recipes); the options "
-        "below that default to None take the recipe's value",
+        "pairs), thesis (A.11-A.14 as written) or legacy (train.py before recipes); options whose "
+        "default reads 'the recipe's' take the chosen recipe's value",
     )
     training.add_argument(
         "--thesis-slips",
