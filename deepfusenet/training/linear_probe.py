@@ -16,6 +16,11 @@ image is vegetation when its arg-max class is one of the run's vegetation classe
 
 A run without a validation split cannot choose ``C``: then :data:`DEFAULT_C` is used and the
 result says so (``c_selection``).
+
+SAFE-CNN does not start from the conv base: its own frozen features are the two sparse encoders'
+codes. So the autoencoder stage fits the same three probes on the globally average-pooled codes
+(:data:`SAFE_CODES`, in ``metrics.json["linear_probe"]["safe_codes"]``) and SAFE-CNN is compared
+with them first, the conv base's ``concatenated`` probe still shown beside it.
 """
 
 from __future__ import annotations
@@ -40,6 +45,17 @@ FEATURES_NOTE = (
     "global average pool of the frozen conv base's output (the bottleneck stage's features), "
     "standardised on train; L2 logistic regression trained on train, C chosen on val"
 )
+#: ``metrics.json["linear_probe"]`` key of the probes on the SAFE encoders' frozen codes
+SAFE_CODES = "safe_codes"
+SAFE_CODES_NOTE = (
+    "global average pool of the frozen sparse encoders' codes (the autoencoder stage's "
+    "features, SAFE-CNN's input), standardised on train; L2 logistic regression trained on "
+    "train, C chosen on val"
+)
+#: the stages whose own frozen features are the SAFE codes, not the conv base's
+SAFE_CODE_STAGES = ("safe_cnn",)
+#: how a console line names the conv base's probes beside a SAFE stage
+CONV_BASE = "conv_base"
 
 
 def global_average_pool(features: np.ndarray) -> np.ndarray:
@@ -213,6 +229,7 @@ def linear_probes(
     *,
     c_grid: Sequence[float] = C_GRID,
     seed: int = 0,
+    features_note: str = FEATURES_NOTE,
 ) -> dict:
     """The ``visual``, ``thermal`` and ``concatenated`` probes of a two-stream run.
 
@@ -223,11 +240,14 @@ def linear_probes(
         :func:`global_average_pool`
     labels : ``{split: (N,) integer labels}``
     classes, vegetation_classes, c_grid, seed : as :func:`fit_linear_probe`
+    features_note : what the features are, stored as ``features`` (:data:`FEATURES_NOTE` for
+        the conv base, :data:`SAFE_CODES_NOTE` for the SAFE encoders' codes)
 
     Returns
     -------
     dict : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus ``features``
-    (what was pooled) and ``c_grid``; what ``metrics.json["linear_probe"]`` holds.
+    (``features_note``) and ``c_grid``; what ``metrics.json["linear_probe"]`` (and its
+    ``safe_codes``) holds.
 
     Raises
     ------
@@ -262,7 +282,7 @@ def linear_probes(
             c_grid=c_grid,
             seed=seed,
         )
-    result["features"] = FEATURES_NOTE
+    result["features"] = features_note
     result["c_grid"] = [float(c) for c in c_grid]
     return result
 
@@ -281,12 +301,49 @@ def probe_of_stage(name: str) -> str:
     return "concatenated"
 
 
-def probe_text(probes: Mapping[str, Mapping], probe: str) -> str:
-    """``linear probe visual 0.812 (TPR 0.900, FPR 0.100, C 0.01)`` for a console line."""
+def probe_text(probes: Mapping[str, Mapping], probe: str, source: str | None = None) -> str:
+    """``linear probe visual 0.812 (TPR 0.900, FPR 0.100, C 0.01)`` for a console line.
+
+    ``source`` names the features in the text (``linear probe safe_codes concatenated ...``).
+    """
     result = probes[probe]
+    named = f"{source} {probe}" if source else probe
     return (
-        f"linear probe {probe} {result['accuracy']:.3f} (TPR {result['vegetation_tpr']:.3f}, "
+        f"linear probe {named} {result['accuracy']:.3f} (TPR {result['vegetation_tpr']:.3f}, "
         f"FPR {result['vegetation_fpr']:.3f}, C {result['C']:g})"
+    )
+
+
+def stage_probes(probes: Mapping[str, Mapping], name: str) -> list[tuple[str | None, str]]:
+    """The probes a stage is shown beside, its own frozen features' first: ``[(source, probe)]``.
+
+    ``source`` None = the conv base's probes (``probes[probe]``); :data:`SAFE_CODES` = the
+    SAFE encoders' (``probes["safe_codes"][probe]``). A SAFE stage gets its codes' probe (when
+    recorded) and then the conv base's, named :data:`CONV_BASE`.
+
+    Examples
+    --------
+    >>> stage_probes({"safe_codes": {}}, "safe_cnn")
+    [('safe_codes', 'concatenated'), ('conv_base', 'concatenated')]
+    >>> stage_probes({}, "bottleneck_visual")
+    [(None, 'visual')]
+    """
+    probe = probe_of_stage(name)
+    if name in SAFE_CODE_STAGES:
+        own = [(SAFE_CODES, probe)] if SAFE_CODES in probes else []
+        return [*own, (CONV_BASE, probe)]
+    return [(None, probe)]
+
+
+def _probe_result(probes: Mapping[str, Mapping], source: str | None, probe: str) -> Mapping:
+    return probes[SAFE_CODES][probe] if source == SAFE_CODES else probes[probe]
+
+
+def stage_probe_text(probes: Mapping[str, Mapping], name: str) -> str:
+    """What a stage's console line shows beside its test accuracy (see :func:`stage_probes`)."""
+    return "; ".join(
+        probe_text(probes[SAFE_CODES] if source == SAFE_CODES else probes, probe, source)
+        for source, probe in stage_probes(probes, name)
     )
 
 
@@ -299,19 +356,26 @@ def summary_lines(metrics: Mapping[str, Mapping]) -> list[str]:
 
     Returns
     -------
-    list of str, one per probe and one per stage holding ``accuracy`` (empty without probes)
+    list of str: one per conv-base probe, one per SAFE-code probe (when recorded), then one per
+    stage holding ``accuracy``, its own features' probe first (empty without probes)
     """
     probes = metrics.get("linear_probe")
     if not probes:
         return []
-    lines = [f"  {probe_text(probes, probe)}" for probe in PROBES]
+    lines = [f"  {probe_text(probes, probe)}" for probe in PROBES if probe in probes]
+    if SAFE_CODES in probes:
+        lines += [f"  {probe_text(probes[SAFE_CODES], p, SAFE_CODES)}" for p in PROBES]
     for name, stage in metrics.items():
         if name in NOT_PROBED or not isinstance(stage, Mapping) or "accuracy" not in stage:
             continue
-        probe = probe_of_stage(name)
-        margin = stage["accuracy"] - probes[probe]["accuracy"]
-        lines.append(
-            f"  {name}: test accuracy {stage['accuracy']:.3f} vs linear probe {probe} "
-            f"{probes[probe]['accuracy']:.3f} ({margin:+.3f})"
-        )
+        beside = []
+        for source, probe in stage_probes(probes, name):
+            if source != SAFE_CODES and probe not in probes:
+                continue
+            accuracy = _probe_result(probes, source, probe)["accuracy"]
+            named = f"{source} {probe}" if source else probe
+            margin = stage["accuracy"] - accuracy
+            beside.append(f"vs linear probe {named} {accuracy:.3f} ({margin:+.3f})")
+        if beside:
+            lines.append(f"  {name}: test accuracy {stage['accuracy']:.3f} " + ", ".join(beside))
     return lines

@@ -23,7 +23,9 @@ fit's epochs and restored best epoch go into ``metrics.json[<model>]["fit"]``.
 
 Before the patch stages, the run's baseline: a linear probe (logistic regression) on the pooled
 frozen conv-base features of each stream and of both (:mod:`deepfusenet.training.linear_probe`),
-in ``metrics.json["linear_probe"]`` and printed beside every stage's test accuracy.
+in ``metrics.json["linear_probe"]`` and printed beside every stage's test accuracy; SAFE-CNN
+is shown beside the probes of its own frozen features first, the encoders' pooled codes
+(``metrics.json["linear_probe"]["safe_codes"]``, fitted in the autoencoder stage).
 
 Every fit checkpoints after each epoch (:mod:`deepfusenet.training.checkpointing`); ``resume=True``
 skips finished stages and continues an unfinished one from its last finished epoch.
@@ -97,9 +99,12 @@ from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resum
 from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
 from deepfusenet.training.linear_probe import (
+    PROBES,
+    SAFE_CODES,
+    SAFE_CODES_NOTE,
     linear_probes,
-    probe_of_stage,
     probe_text,
+    stage_probe_text,
     summary_lines,
 )
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
@@ -675,7 +680,7 @@ class Training:
             self.plot_title(f"{name}: test accuracy {metrics['accuracy']:.3f}"),
         )
         probes = self.metrics.get("linear_probe")
-        beside = f"; {probe_text(probes, probe_of_stage(name))}" if probes else ""
+        beside = f"; {stage_probe_text(probes, name)}" if probes else ""
         self.log(
             f"  {name}: test accuracy {metrics['accuracy']:.3f}, vegetation TPR "
             f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}{beside}"
@@ -929,6 +934,7 @@ class Training:
                 f", mean code activation {self.metrics[name]['mean_code_activation']:.3f}"
             )
             encoders[stream] = encoder
+        self.safe_codes_probe(encoders)
 
         def inputs(split):
             visual, thermal, _ = self.arrays(split)
@@ -949,6 +955,42 @@ class Training:
         save_model(safe_cnn, self.run.model_path("safe_cnn"))
         probabilities = safe_cnn.predict(inputs("test"), verbose=0)
         self.record("safe_cnn", probabilities, self.labels("test"), history)
+
+    def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> None:
+        """SAFE-CNN's own baseline: the linear probes of the frozen encoders' pooled codes.
+
+        Stored in ``metrics.json["linear_probe"]["safe_codes"]`` before SAFE-CNN trains, so that
+        its console line shows them; recomputed from the encoders on a resumed stage (the same
+        weights give the same codes), its time in ``timing.json`` only.
+        """
+        started = time.perf_counter()
+        codes = {
+            stream: {
+                split: encoder.predict(
+                    self.arrays(split)[STREAMS.index(stream)],
+                    batch_size=self.batch_size,
+                    verbose=0,
+                )
+                for split in self.split_names()
+            }
+            for stream, encoder in encoders.items()
+        }
+        labels = {split: self.labels(split) for split in self.split_names()}
+        probes = linear_probes(
+            codes,
+            labels,
+            self.classes,
+            self.vegetation_classes,
+            seed=self.config.seed,
+            features_note=SAFE_CODES_NOTE,
+        )
+        probes["weights"] = self.weights_label
+        self.metrics.setdefault("linear_probe", {})[SAFE_CODES] = probes
+        write_json(self.run.root / "metrics.json", self.metrics)
+        seconds = time.perf_counter() - started
+        self.run.update_json("timing.json", {f"linear_probe_{SAFE_CODES}": seconds})
+        for probe in PROBES:
+            self.log(f"  {probe_text(probes, probe, SAFE_CODES)}")
 
     def top_model(self, shape: tuple, stream: str, train_features: np.ndarray) -> keras.Model:
         """A new bottleneck top model of the recipe's head (its norm set on ``train_features``)."""

@@ -9,10 +9,13 @@ from deepfusenet.training.linear_probe import (
     C_GRID,
     DEFAULT_C,
     PROBES,
+    SAFE_CODES,
+    SAFE_CODES_NOTE,
     fit_linear_probe,
     global_average_pool,
     linear_probes,
     probe_of_stage,
+    stage_probe_text,
     summary_lines,
 )
 
@@ -142,6 +145,31 @@ def test_stage_names_map_to_their_probe_and_the_summary_shows_the_margin():
     assert summary_lines({"bottleneck_visual": {"accuracy": 0.75}}) == []
 
 
+def test_safe_cnn_is_compared_with_its_codes_probe_first_and_the_conv_base_probe_beside():
+    def probe(accuracy):
+        return {"accuracy": accuracy, "vegetation_tpr": 1.0, "vegetation_fpr": 0.0, "C": 0.1}
+
+    probes = {name: probe(0.5) for name in PROBES}
+    probes[SAFE_CODES] = {name: probe(0.625) for name in PROBES}
+    metrics = {"linear_probe": probes, "safe_cnn": {"accuracy": 0.75}}
+    lines = summary_lines(metrics)
+    assert len(lines) == 7  # 3 conv-base probes, 3 code probes, safe_cnn
+    assert "  linear probe safe_codes concatenated 0.625 " in lines[5]
+    assert lines[6] == (
+        "  safe_cnn: test accuracy 0.750 vs linear probe safe_codes concatenated 0.625 "
+        "(+0.125), vs linear probe conv_base concatenated 0.500 (+0.250)"
+    )
+    beside = stage_probe_text(probes, "safe_cnn")
+    assert beside.startswith("linear probe safe_codes concatenated 0.625 (TPR 1.000")
+    assert "; linear probe conv_base concatenated 0.500 " in beside
+    # before the autoencoder stage has fitted the code probes: the conv base's alone, named so
+    del probes[SAFE_CODES]
+    assert summary_lines(metrics)[-1] == (
+        "  safe_cnn: test accuracy 0.750 vs linear probe conv_base concatenated 0.500 (+0.250)"
+    )
+    assert stage_probe_text(probes, "bottleneck_visual").startswith("linear probe visual 0.500")
+
+
 @pytest.fixture(scope="module")
 def tiny_sample(tmp_path_factory):
     from plants18.generate import generate_sample
@@ -213,3 +241,67 @@ def test_the_probe_leaves_the_stages_as_they_were(tiny_sample, tmp_path, monkeyp
     ]
     assert histories[0] == histories[1]
     assert "linear_probe" not in json.loads((tmp_path / "without" / "metrics.json").read_text())
+
+
+def test_the_autoencoder_stage_probes_the_encoders_own_pooled_codes(tiny_sample, tmp_path):
+    """``linear_probe["safe_codes"]``: the probes refitted on the saved encoders' codes agree."""
+    import json
+
+    from deepfusenet.data.dataset import discover
+    from deepfusenet.data.pipeline import load_pair_arrays
+    from deepfusenet.models.autoencoder import encoder_from_autoencoder
+    from deepfusenet.models.model_io import load_model
+    from deepfusenet.training.trainer import TrainConfig, run_training
+
+    out = tmp_path / "run"
+    lines: list[str] = []
+    config = TrainConfig(
+        data=str(tiny_sample),
+        out=str(out),
+        stages=["autoencoder"],
+        epochs={"autoencoder": 2, "safe_cnn": 1},
+        batch_size=8,
+        image_size=32,
+        weights="none",
+        verbose=0,
+    )
+    run_training(config, log=lines.append)
+    metrics = json.loads((out / "metrics.json").read_text())
+    codes = metrics["linear_probe"][SAFE_CODES]
+    assert codes["features"] == SAFE_CODES_NOTE and codes["weights"] == "none"
+    assert codes["c_grid"] == list(C_GRID)
+    for probe, width in zip(PROBES, (16, 16, 32), strict=True):  # 16 code channels per stream
+        result = codes[probe]
+        assert 0.0 <= result["accuracy"] <= 1.0 and result["C"] in C_GRID
+        assert result["n_features"] == width and result["n_train"] == 8
+        assert np.sum(result["confusion_matrix"]) == 4
+    # the conv base's probes stay beside them, 512 pooled VGG16 channels per stream
+    assert metrics["linear_probe"]["concatenated"]["n_features"] == 1024
+
+    dataset = discover(str(tiny_sample))
+    pooled, labels = {}, {}
+    for split in ("train", "val", "test"):
+        *images, labels[split] = load_pair_arrays(dataset.splits[split], 32)
+        for index, stream in enumerate(("visual", "thermal")):
+            encoder = encoder_from_autoencoder(
+                load_model(out / f"autoencoder_{stream}.keras"), stream
+            )
+            pooled.setdefault(stream, {})[split] = encoder.predict(
+                images[index], batch_size=8, verbose=0
+            )
+    run = json.loads((out / "run.json").read_text())
+    refitted = linear_probes(pooled, labels, run["classes"], run["vegetation_classes"])
+    for probe in PROBES:
+        assert refitted[probe]["accuracy"] == codes[probe]["accuracy"]
+        assert refitted[probe]["val_accuracy_by_c"] == codes[probe]["val_accuracy_by_c"]
+
+    stage_line = next(line for line in lines if line.startswith("  safe_cnn: test accuracy"))
+    assert "; linear probe safe_codes concatenated " in stage_line
+    assert "; linear probe conv_base concatenated " in stage_line
+    summary = lines[lines.index(stage_line) + 1 :]
+    assert any(line.startswith("  linear probe safe_codes thermal ") for line in summary)
+    safe_summary = next(line for line in summary if line.startswith("  safe_cnn: test accuracy"))
+    assert "vs linear probe safe_codes concatenated" in safe_summary
+    assert "vs linear probe conv_base concatenated" in safe_summary
+    timing = json.loads((out / "timing.json").read_text())
+    assert 0 < timing["linear_probe_safe_codes"] < timing["autoencoder"]
