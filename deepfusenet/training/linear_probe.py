@@ -314,35 +314,40 @@ def probe_text(probes: Mapping[str, Mapping], probe: str, source: str | None = N
     )
 
 
+def _probes_of(probes: Mapping[str, Mapping], source: str | None) -> Mapping[str, Mapping]:
+    """The probe results of ``source`` (:func:`stage_probes`): the SAFE codes' or the conv base's."""
+    return probes[SAFE_CODES] if source == SAFE_CODES else probes
+
+
 def stage_probes(probes: Mapping[str, Mapping], name: str) -> list[tuple[str | None, str]]:
     """The probes a stage is shown beside, its own frozen features' first: ``[(source, probe)]``.
 
     ``source`` None = the conv base's probes (``probes[probe]``); :data:`SAFE_CODES` = the
-    SAFE encoders' (``probes["safe_codes"][probe]``). A SAFE stage gets its codes' probe (when
-    recorded) and then the conv base's, named :data:`CONV_BASE`.
+    SAFE encoders' (``probes["safe_codes"][probe]``). A SAFE stage gets its codes' probe and
+    then the conv base's, named :data:`CONV_BASE`. Only probes that ``probes`` holds are listed
+    (the code probes exist once the autoencoder stage has fitted them).
 
     Examples
     --------
-    >>> stage_probes({"safe_codes": {}}, "safe_cnn")
+    >>> probes = {"concatenated": {}, "visual": {}, "safe_codes": {"concatenated": {}}}
+    >>> stage_probes(probes, "safe_cnn")
     [('safe_codes', 'concatenated'), ('conv_base', 'concatenated')]
-    >>> stage_probes({}, "bottleneck_visual")
-    [(None, 'visual')]
+    >>> stage_probes(probes, "bottleneck_visual"), stage_probes(probes, "finetune_thermal")
+    ([(None, 'visual')], [])
     """
     probe = probe_of_stage(name)
-    if name in SAFE_CODE_STAGES:
-        own = [(SAFE_CODES, probe)] if SAFE_CODES in probes else []
-        return [*own, (CONV_BASE, probe)]
-    return [(None, probe)]
-
-
-def _probe_result(probes: Mapping[str, Mapping], source: str | None, probe: str) -> Mapping:
-    return probes[SAFE_CODES][probe] if source == SAFE_CODES else probes[probe]
+    sources = [SAFE_CODES, CONV_BASE] if name in SAFE_CODE_STAGES else [None]
+    return [
+        (source, probe)
+        for source in sources
+        if (source != SAFE_CODES or SAFE_CODES in probes) and probe in _probes_of(probes, source)
+    ]
 
 
 def stage_probe_text(probes: Mapping[str, Mapping], name: str) -> str:
     """What a stage's console line shows beside its test accuracy (see :func:`stage_probes`)."""
     return "; ".join(
-        probe_text(probes[SAFE_CODES] if source == SAFE_CODES else probes, probe, source)
+        probe_text(_probes_of(probes, source), probe, source)
         for source, probe in stage_probes(probes, name)
     )
 
@@ -370,9 +375,7 @@ def summary_lines(metrics: Mapping[str, Mapping]) -> list[str]:
             continue
         beside = []
         for source, probe in stage_probes(probes, name):
-            if source != SAFE_CODES and probe not in probes:
-                continue
-            accuracy = _probe_result(probes, source, probe)["accuracy"]
+            accuracy = _probes_of(probes, source)[probe]["accuracy"]
             named = f"{source} {probe}" if source else probe
             margin = stage["accuracy"] - accuracy
             beside.append(f"vs linear probe {named} {accuracy:.3f} ({margin:+.3f})")

@@ -680,7 +680,8 @@ class Training:
             self.plot_title(f"{name}: test accuracy {metrics['accuracy']:.3f}"),
         )
         probes = self.metrics.get("linear_probe")
-        beside = f"; {stage_probe_text(probes, name)}" if probes else ""
+        beside = stage_probe_text(probes, name) if probes else ""
+        beside = f"; {beside}" if beside else ""
         self.log(
             f"  {name}: test accuracy {metrics['accuracy']:.3f}, vegetation TPR "
             f"{metrics['vegetation_tpr']:.3f}, FPR {metrics['vegetation_fpr']:.3f}{beside}"
