@@ -573,6 +573,13 @@ def test_recipe_is_recorded_with_the_options_that_overrode_it(tiny_sample, tmp_p
     assert run["precision"] == resolve_precision("auto")
     fit = json.loads((out / "metrics.json").read_text())["bottleneck_thermal"]["fit"]
     assert 1 <= fit["best_epoch"] <= 2 and fit["epochs_trained"] == 2
+    # the weight decay chosen on val among the recipe's candidates, each one's score recorded
+    candidates = fit["weight_decay_candidates"]
+    assert [c["weight_decay"] for c in candidates] == run["recipe"]["bottleneck"][
+        "weight_decay_candidates"]  # fmt: skip
+    assert fit["weight_decay"] in [c["weight_decay"] for c in candidates]
+    assert fit["best_epoch"] == next(c["best_epoch"] for c in candidates
+                                     if c["weight_decay"] == fit["weight_decay"])  # fmt: skip
     assert not list((out / "checkpoints").glob("*-best.*"))  # gone with the stage's checkpoints
 
 

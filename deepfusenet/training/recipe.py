@@ -54,6 +54,12 @@ class FitRecipe:
     momentum, nesterov : SGD's
     decay : Keras 1/2 ``decay``: ``lr / (1 + decay * step)`` (A.11's 1e-6)
     weight_decay : decoupled weight decay of the optimizer (0 = none)
+    weight_decay_candidates : when given, the fit is run once per weight decay listed and the
+        one whose restored best epoch scores best on the validation split (accuracy, ties: the
+        lower validation loss, then the earlier candidate) is kept; ``weight_decay`` is then
+        unused. Keras' decoupled decay shrinks the weights by ``learning_rate * weight_decay``
+        per step, so 1e-4 at lr 1e-3 is next to no decay: the grid spans orders of magnitude.
+        Chosen on validation only (never the test split); ``()`` = ``weight_decay`` alone.
     label_smoothing : of the cross-entropy (0 = integer labels, the sparse loss)
     warmup_epochs : linear warm-up from 0 to ``learning_rate``, then cosine decay to 0 (0 = a
         constant rate, or ``step_schedule``)
@@ -73,12 +79,17 @@ class FitRecipe:
     nesterov: bool = False
     decay: float = 0.0
     weight_decay: float = 0.0
+    weight_decay_candidates: tuple[float, ...] = ()
     label_smoothing: float = 0.0
     warmup_epochs: int = 0
     step_schedule: bool = False
     patience: int | None = None
     restore_best: bool = False
     initial_candidate: bool = False
+
+    def weight_decays(self) -> tuple[float, ...]:
+        """The weight decays this fit tries: its candidates, or ``(weight_decay,)``."""
+        return tuple(self.weight_decay_candidates) or (self.weight_decay,)
 
     def make_optimizer(self, steps_per_epoch: int) -> keras.optimizers.Optimizer:
         """A new Keras optimizer for this fit (``steps_per_epoch`` sizes the schedules)."""
@@ -166,6 +177,9 @@ class Recipe:
         return asdict(self)
 
 
+#: the kit's bottleneck heads choose their weight decay on the validation split among these
+#: (docs/thesis.md, "Training recipes": the thermal head tied the linear probe only by seed)
+KIT_BOTTLENECK_WEIGHT_DECAYS = (1e-4, 1e-2, 1.0)
 KIT = Recipe(
     name="kit",
     input_scaling="caffe",
@@ -177,7 +191,7 @@ KIT = Recipe(
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=10, restore_best=True,
+        patience=10, restore_best=True, weight_decay_candidates=KIT_BOTTLENECK_WEIGHT_DECAYS,
     ),
     finetune=FitRecipe(
         "adamw", 1e-5, epochs=12, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -305,6 +319,8 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
             )
         for changes in fit_changes.values():
             changes[key] = value
+            if key == "weight_decay":  # an explicit value replaces a recipe's candidates
+                changes["weight_decay_candidates"] = ()
         sources[key] = option
     for stage, value in options.epochs.items():
         for fit in EPOCH_FITS.get(stage, ()):

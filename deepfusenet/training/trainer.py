@@ -40,7 +40,7 @@ import resource
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import keras
@@ -92,7 +92,7 @@ from deepfusenet.models.fusion import (
     init_fusion_from_streams,
 )
 from deepfusenet.models.model_io import load_model, save_model
-from deepfusenet.training.best_epoch import BestEpoch, restore_best
+from deepfusenet.training.best_epoch import BestEpoch, best_record_path, restore_best
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
 from deepfusenet.training.feature_cache import FeatureCache, model_weights_digest
@@ -846,13 +846,18 @@ class Training:
 
     # ----------------------------------------------------------------------------- stages
     def bottleneck_stage(self) -> None:
-        """A.11: cached conv-base features per split, a top model per stream."""
+        """A.11: cached conv-base features per split, a top model per stream.
+
+        A recipe fit with ``weight_decay_candidates`` trains one head per weight decay and keeps
+        the one scoring best on the validation split (:meth:`fit_choosing_weight_decay`).
+        """
+        candidate_names = []
         for stream in STREAMS:
             base = self.conv_base(stream)
             features = self.frozen_base_features(stream, base)
             name = f"bottleneck_{stream}"
             shape = features["train"].shape[1:]
-            model, history, facts = self.fit_recipe(
+            model, history, facts, names = self.fit_choosing_weight_decay(
                 lambda shape=shape, stream=stream, features=features: self.top_model(
                     shape, stream, features["train"]
                 ),
@@ -863,10 +868,74 @@ class Training:
                 validation=self.validation(lambda split, features=features: features[split]),
                 epochs=stream_epochs(self.recipe, "bottleneck", stream),
             )
+            candidate_names += names
             save_model(model, self.run.model_path(name))
             probabilities = model.predict(features["test"], verbose=0)
             self.record(name, probabilities, self.labels("test"), history)
             self.note_fit(name, facts)
+        # kept until both streams are done, so that a resumed stage reuses finished candidates
+        self.run.remove_checkpoints(candidate_names)
+
+    def fit_choosing_weight_decay(
+        self,
+        build_model: Callable[[], keras.Model],
+        name: str,
+        fit: FitRecipe,
+        x,
+        y: np.ndarray,
+        validation: tuple | None,
+        epochs: int | None = None,
+    ) -> tuple[keras.Model, dict, dict, list[str]]:
+        """:meth:`fit_recipe` once per weight decay of ``fit``; the best on validation is kept.
+
+        With one weight decay (``fit.weight_decay_candidates`` empty), or without a validation
+        split or best epoch to choose on (then ``fit.weight_decay`` alone, said in the log), this
+        is :meth:`fit_recipe` under ``name``. Otherwise candidate ``i`` is fitted under ``<name>_wd<i>`` and scored by its
+        restored best epoch: validation accuracy, ties broken by the lower validation loss, then
+        by the earlier candidate. The test split plays no part in the choice.
+
+        Returns
+        -------
+        model, history, facts : those of the chosen candidate; ``facts`` also holds
+            ``weight_decay`` (the chosen one) and ``weight_decay_candidates``: one
+            ``{"weight_decay", "best_epoch", "val_accuracy", "val_loss"}`` per candidate
+        names : the candidates' checkpoint names (to remove once the stage is done)
+        """
+        decays = fit.weight_decays()
+        if len(decays) > 1 and (validation is None or not fit.restore_best):
+            self.log(
+                f"  {name}: no validation split (or best epoch) to choose a weight decay on; "
+                f"using {fit.weight_decay:g}"
+            )
+            decays = (fit.weight_decay,)
+        if len(decays) == 1:
+            chosen = replace(fit, weight_decay=decays[0])
+            return (*self.fit_recipe(build_model, name, chosen, x, y, validation, epochs), [])
+        names = [f"{name}_wd{index}" for index in range(len(decays))]
+        best, scores = None, []
+        for candidate, decay in zip(names, decays, strict=True):
+            model, history, facts = self.fit_recipe(
+                build_model, candidate, replace(fit, weight_decay=decay), x, y, validation, epochs
+            )
+            record = read_json(best_record_path(self.run.checkpoints, candidate), None)
+            if record is None:
+                raise RunError(f"{candidate}: no best epoch recorded in {self.run.checkpoints}")
+            scores.append(
+                {"weight_decay": decay, "best_epoch": int(record["epoch"]),
+                 "val_accuracy": float(record["val_accuracy"]),
+                 "val_loss": float(record["val_loss"])}
+            )  # fmt: skip
+            score = (scores[-1]["val_accuracy"], -scores[-1]["val_loss"])
+            if best is None or score > best[0]:
+                best = (score, model, history, {**facts, "weight_decay": decay})
+        _, model, history, facts = best
+        facts["weight_decay_candidates"] = scores
+        self.log(
+            f"  {name}: weight decay {facts['weight_decay']:g} chosen on val ("
+            + ", ".join(f"{s['weight_decay']:g}: {s['val_accuracy']:.3f}" for s in scores)
+            + ")"
+        )
+        return model, history, facts, names
 
     def autoencoder_stage(self) -> None:
         """Section 3.3.4: a sparse autoencoder per stream, then SAFE-CNN on the two encoders."""

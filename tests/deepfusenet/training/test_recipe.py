@@ -71,6 +71,22 @@ def test_kit_fine_tuning_warms_up_from_zero_and_keeps_its_start_as_a_candidate()
     assert KIT.head == "gap" and KIT.fuse is not None and KIT.fuse_joint is not None
 
 
+def test_kit_bottleneck_chooses_its_weight_decay_among_orders_of_magnitude():
+    decays = KIT.bottleneck.weight_decays()
+    assert len(decays) >= 2 and max(decays) / min(decays) >= 100
+    assert KIT.bottleneck.restore_best  # the choice scores each candidate's restored best epoch
+    # the other fits and recipes keep their single weight decay
+    for fit in (KIT.finetune, KIT.fuse, KIT.fuse_joint, THESIS.bottleneck, LEGACY.bottleneck):
+        assert fit.weight_decays() == (fit.weight_decay,)
+
+
+def test_an_explicit_weight_decay_replaces_the_kits_candidates():
+    recipe = resolve_recipe("kit", RecipeOptions(weight_decay=0.5))
+    assert recipe.bottleneck.weight_decays() == (0.5,)
+    assert recipe.sources["weight_decay"] == "--weight-decay"
+    assert resolve_recipe("kit").bottleneck.weight_decays() == KIT.bottleneck.weight_decays()
+
+
 def test_explicit_options_override_every_fit_and_are_recorded():
     recipe = resolve_recipe(
         "thesis",
