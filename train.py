@@ -125,6 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
         "recipe fit (default: the recipe's)"
     )  # fmt: skip
     training.add_argument(
+        "--bottleneck-weight-decays", type=float, nargs="+", default=None, metavar="WD",
+        help="bottleneck heads: one fit per weight decay, the best on the validation split kept "
+        "(accuracy, then loss; never the test split); default: the recipe's single value"
+    )  # fmt: skip
+    training.add_argument(
         "--label-smoothing", type=float, default=None, help="label smoothing of every recipe "
         "fit (default: the recipe's)"
     )  # fmt: skip
@@ -461,6 +466,7 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         recipe=args.recipe,
         head=args.head,
         weight_decay=args.weight_decay,
+        bottleneck_weight_decays=args.bottleneck_weight_decays,
         label_smoothing=args.label_smoothing,
         patience=args.patience,
         fuse_last_block=args.fuse_last_block,

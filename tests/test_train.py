@@ -566,7 +566,8 @@ def test_recipe_is_recorded_with_the_options_that_overrode_it(tiny_sample, tmp_p
 
     out = tmp_path / "kit"  # the default recipe, precision auto
     assert train.main(["--data", str(tiny_sample), "--out", str(out), "--epochs", "2",
-                       "--weights", "none", *BOTTLENECK_TINY]) == 0  # fmt: skip
+                       "--weights", "none", "--bottleneck-weight-decays", "1e-4", "1",
+                       *BOTTLENECK_TINY]) == 0  # fmt: skip
     run = json.loads((out / "run.json").read_text())
     assert run["recipe"]["name"] == "kit" and run["recipe"]["head"] == "gap"
     assert run["precision_requested"] == "auto"
@@ -575,8 +576,8 @@ def test_recipe_is_recorded_with_the_options_that_overrode_it(tiny_sample, tmp_p
     assert 1 <= fit["best_epoch"] <= 2 and fit["epochs_trained"] == 2
     # the weight decay chosen on val among the recipe's candidates, each one's score recorded
     candidates = fit["weight_decay_candidates"]
-    assert [c["weight_decay"] for c in candidates] == run["recipe"]["bottleneck"][
-        "weight_decay_candidates"]  # fmt: skip
+    assert [c["weight_decay"] for c in candidates] == [1e-4, 1.0]
+    assert run["recipe"]["bottleneck"]["weight_decay_candidates"] == [1e-4, 1.0]
     assert fit["weight_decay"] in [c["weight_decay"] for c in candidates]
     assert fit["best_epoch"] == next(c["best_epoch"] for c in candidates
                                      if c["weight_decay"] == fit["weight_decay"])  # fmt: skip

@@ -177,9 +177,6 @@ class Recipe:
         return asdict(self)
 
 
-#: the kit's bottleneck heads choose their weight decay on the validation split among these
-#: (docs/thesis.md, "Training recipes": the thermal head tied the linear probe only by seed)
-KIT_BOTTLENECK_WEIGHT_DECAYS = (1e-4, 1e-2, 1.0)
 KIT = Recipe(
     name="kit",
     input_scaling="caffe",
@@ -191,7 +188,7 @@ KIT = Recipe(
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=10, restore_best=True, weight_decay_candidates=KIT_BOTTLENECK_WEIGHT_DECAYS,
+        patience=10, restore_best=True,
     ),
     finetune=FitRecipe(
         "adamw", 1e-5, epochs=12, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -253,6 +250,7 @@ class RecipeOptions:
     batch_size: int | None = None
     head: str | None = None
     weight_decay: float | None = None
+    bottleneck_weight_decays: tuple[float, ...] | None = None
     label_smoothing: float | None = None
     patience: int | None = None
     fuse_last_block: bool | None = None
@@ -276,7 +274,8 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
     Raises
     ------
     ValueError
-        Unknown recipe or head, a negative value, or ``thesis_slips`` with another recipe.
+        Unknown recipe or head, a negative value (or no value in ``bottleneck_weight_decays``),
+        or ``thesis_slips`` with another recipe.
 
     Examples
     --------
@@ -322,6 +321,16 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
             if key == "weight_decay":  # an explicit value replaces a recipe's candidates
                 changes["weight_decay_candidates"] = ()
         sources[key] = option
+    if options.bottleneck_weight_decays is not None:
+        decays = tuple(float(value) for value in options.bottleneck_weight_decays)
+        if not decays or any(not math.isfinite(value) or value < 0 for value in decays):
+            raise ValueError(
+                f"--bottleneck-weight-decays {list(decays)}: expected one or more non-negative "
+                "numbers"
+            )
+        # more specific than --weight-decay, so it wins for the bottleneck fit
+        fit_changes["bottleneck"]["weight_decay_candidates"] = decays
+        sources["bottleneck_weight_decays"] = "--bottleneck-weight-decays"
     for stage, value in options.epochs.items():
         for fit in EPOCH_FITS.get(stage, ()):
             fit_changes[fit]["epochs"] = int(value)

@@ -225,6 +225,8 @@ class TrainConfig:
     recipe: str = RECIPE_BEFORE_RECIPES
     head: str | None = None
     weight_decay: float | None = None
+    # --bottleneck-weight-decays: the bottleneck heads' weight decay chosen on val among these
+    bottleneck_weight_decays: list[float] | None = None
     label_smoothing: float | None = None
     patience: int | None = None
     fuse_last_block: bool | None = None
@@ -433,6 +435,7 @@ class Training:
                     batch_size=config.batch_size,
                     head=config.head,
                     weight_decay=config.weight_decay,
+                    bottleneck_weight_decays=config.bottleneck_weight_decays,
                     label_smoothing=config.label_smoothing,
                     patience=config.patience,
                     fuse_last_block=config.fuse_last_block,

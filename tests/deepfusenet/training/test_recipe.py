@@ -71,20 +71,21 @@ def test_kit_fine_tuning_warms_up_from_zero_and_keeps_its_start_as_a_candidate()
     assert KIT.head == "gap" and KIT.fuse is not None and KIT.fuse_joint is not None
 
 
-def test_kit_bottleneck_chooses_its_weight_decay_among_orders_of_magnitude():
-    decays = KIT.bottleneck.weight_decays()
-    assert len(decays) >= 2 and max(decays) / min(decays) >= 100
-    assert KIT.bottleneck.restore_best  # the choice scores each candidate's restored best epoch
-    # the other fits and recipes keep their single weight decay
-    for fit in (KIT.finetune, KIT.fuse, KIT.fuse_joint, THESIS.bottleneck, LEGACY.bottleneck):
-        assert fit.weight_decays() == (fit.weight_decay,)
-
-
-def test_an_explicit_weight_decay_replaces_the_kits_candidates():
-    recipe = resolve_recipe("kit", RecipeOptions(weight_decay=0.5))
-    assert recipe.bottleneck.weight_decays() == (0.5,)
-    assert recipe.sources["weight_decay"] == "--weight-decay"
-    assert resolve_recipe("kit").bottleneck.weight_decays() == KIT.bottleneck.weight_decays()
+def test_bottleneck_weight_decays_become_the_bottleneck_fits_candidates_only():
+    # every built-in fit keeps its single weight decay unless asked
+    for recipe in (KIT, THESIS, LEGACY):
+        for fit in (recipe.bottleneck, recipe.finetune, recipe.fuse, recipe.fuse_joint):
+            assert fit is None or fit.weight_decays() == (fit.weight_decay,)
+    recipe = resolve_recipe("kit", RecipeOptions(bottleneck_weight_decays=(1e-4, 1e-2, 1)))
+    assert recipe.bottleneck.weight_decays() == (1e-4, 1e-2, 1.0)
+    assert recipe.finetune.weight_decays() == (KIT.finetune.weight_decay,)
+    assert recipe.sources == {"bottleneck_weight_decays": "--bottleneck-weight-decays"}
+    # --weight-decay fixes every fit's value; the more specific candidates still win
+    both = resolve_recipe(
+        "kit", RecipeOptions(weight_decay=0.5, bottleneck_weight_decays=(0.0, 1.0))
+    )
+    assert both.bottleneck.weight_decays() == (0.0, 1.0)
+    assert both.finetune.weight_decays() == (0.5,)
 
 
 def test_explicit_options_override_every_fit_and_are_recorded():
@@ -124,6 +125,8 @@ def test_the_a14_slip_only_with_the_thesis_recipe_and_only_for_the_infrared_stre
         ("kit", RecipeOptions(head="max"), "--head 'max'"),
         ("kit", RecipeOptions(batch_size=0), "--batch-size 0"),
         ("kit", RecipeOptions(label_smoothing=-0.1), "--label-smoothing -0.1"),
+        ("kit", RecipeOptions(bottleneck_weight_decays=()), r"--bottleneck-weight-decays \[\]"),
+        ("kit", RecipeOptions(bottleneck_weight_decays=(1.0, -1.0)), "non-negative"),
     ],
 )
 def test_bad_recipe_options_are_refused_by_name(name, options, message):

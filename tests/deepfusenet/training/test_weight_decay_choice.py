@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import pytest
@@ -43,8 +44,7 @@ def _choose(stub, fit, validation=("x_val", "y_val")):
 )
 def test_the_candidate_best_on_validation_is_kept_and_every_score_recorded(tmp_path, scores,
                                                                              chosen):  # fmt: skip
-    fit = KIT.bottleneck
-    assert fit.weight_decays() == tuple(scores)
+    fit = replace(KIT.bottleneck, weight_decay_candidates=tuple(scores))
     stub, fitted = _stub(tmp_path, scores)
     model, history, facts, names = _choose(stub, fit)
     assert model == f"model wd {chosen:g}" and facts["weight_decay"] == chosen
@@ -57,10 +57,9 @@ def test_the_candidate_best_on_validation_is_kept_and_every_score_recorded(tmp_p
 
 
 def test_one_weight_decay_or_no_validation_split_fits_once_under_the_plain_name(tmp_path):
-    from dataclasses import replace
-
     stub, fitted = _stub(tmp_path, {1e-4: (0.8, 0.5), 0.3: (0.8, 0.5)})
-    *_, names = _choose(stub, KIT.bottleneck, validation=None)
+    candidates = replace(KIT.bottleneck, weight_decay_candidates=(0.3, 1e-4))
+    *_, names = _choose(stub, candidates, validation=None)
     assert fitted == [("bottleneck_visual", KIT.bottleneck.weight_decay)] and names == []
     fitted.clear()
     _choose(stub, replace(KIT.bottleneck, weight_decay=0.3, weight_decay_candidates=()))
