@@ -54,6 +54,12 @@ class FitRecipe:
     momentum, nesterov : SGD's
     decay : Keras 1/2 ``decay``: ``lr / (1 + decay * step)`` (A.11's 1e-6)
     weight_decay : decoupled weight decay of the optimizer (0 = none)
+    weight_decay_candidates : when given, the fit is run once per weight decay listed and the
+        one whose restored best epoch scores best on the validation split (accuracy, ties: the
+        lower validation loss, then the earlier candidate) is kept; ``weight_decay`` is then
+        unused. Keras' decoupled decay shrinks the weights by ``learning_rate * weight_decay``
+        per step, so 1e-4 at lr 1e-3 is next to no decay: the grid spans orders of magnitude.
+        Chosen on validation only (never the test split); ``()`` = ``weight_decay`` alone.
     label_smoothing : of the cross-entropy (0 = integer labels, the sparse loss)
     warmup_epochs : linear warm-up from 0 to ``learning_rate``, then cosine decay to 0 (0 = a
         constant rate, or ``step_schedule``)
@@ -73,12 +79,17 @@ class FitRecipe:
     nesterov: bool = False
     decay: float = 0.0
     weight_decay: float = 0.0
+    weight_decay_candidates: tuple[float, ...] = ()
     label_smoothing: float = 0.0
     warmup_epochs: int = 0
     step_schedule: bool = False
     patience: int | None = None
     restore_best: bool = False
     initial_candidate: bool = False
+
+    def weight_decays(self) -> tuple[float, ...]:
+        """The weight decays this fit tries: its candidates, or ``(weight_decay,)``."""
+        return tuple(self.weight_decay_candidates) or (self.weight_decay,)
 
     def make_optimizer(self, steps_per_epoch: int) -> keras.optimizers.Optimizer:
         """A new Keras optimizer for this fit (``steps_per_epoch`` sizes the schedules)."""
@@ -239,6 +250,7 @@ class RecipeOptions:
     batch_size: int | None = None
     head: str | None = None
     weight_decay: float | None = None
+    bottleneck_weight_decays: tuple[float, ...] | None = None
     label_smoothing: float | None = None
     patience: int | None = None
     fuse_last_block: bool | None = None
@@ -262,7 +274,8 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
     Raises
     ------
     ValueError
-        Unknown recipe or head, a negative value, or ``thesis_slips`` with another recipe.
+        Unknown recipe or head, a negative value (or no value in ``bottleneck_weight_decays``),
+        or ``thesis_slips`` with another recipe.
 
     Examples
     --------
@@ -305,7 +318,19 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
             )
         for changes in fit_changes.values():
             changes[key] = value
+            if key == "weight_decay":  # an explicit value replaces a recipe's candidates
+                changes["weight_decay_candidates"] = ()
         sources[key] = option
+    if options.bottleneck_weight_decays is not None:
+        decays = tuple(float(value) for value in options.bottleneck_weight_decays)
+        if not decays or any(not math.isfinite(value) or value < 0 for value in decays):
+            raise ValueError(
+                f"--bottleneck-weight-decays {list(decays)}: expected one or more non-negative "
+                "numbers"
+            )
+        # more specific than --weight-decay, so it wins for the bottleneck fit
+        fit_changes["bottleneck"]["weight_decay_candidates"] = decays
+        sources["bottleneck_weight_decays"] = "--bottleneck-weight-decays"
     for stage, value in options.epochs.items():
         for fit in EPOCH_FITS.get(stage, ()):
             fit_changes[fit]["epochs"] = int(value)
