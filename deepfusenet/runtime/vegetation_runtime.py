@@ -404,7 +404,7 @@ def process_frames(
     registration unwraps both frames itself, so it cannot be combined with ``unwrapper``.
     ``registration_source`` says where it came from in ``timing.json`` (:func:`model_registration`).
     All or nothing: the files are written into a hidden folder of ``out_dir`` and moved into it
-    once every frame has passed (:func:`staged_folder`), so a bad frame leaves ``out_dir`` as it
+    once every frame has passed (:func:`files_moved_in_on_success`), so a bad frame leaves ``out_dir`` as it
     was.
 
     Raises
@@ -419,7 +419,7 @@ def process_frames(
             f"registration {registration.path} is an O-D rig's: it unwraps both frames with each "
             "camera's calibration itself; drop --calib / --donut-centre / --geometry"
         )
-    with staged_folder(out_dir) as staging:
+    with files_moved_in_on_success(out_dir) as staging:
         timings = _process_into(
             runtime, pairs, staging, unwrapper, registration, window, stride, label_region,
             threshold, echo,
@@ -429,10 +429,14 @@ def process_frames(
 
 
 @contextmanager
-def staged_folder(out_dir: Path) -> Iterator[Path]:
+def files_moved_in_on_success(out_dir: Path) -> Iterator[Path]:
     """Yield a hidden folder inside ``out_dir`` to write; on success move its files into
     ``out_dir``, on error remove it and every folder it created, so a frame that fails midway
-    leaves ``out_dir`` as it was (no masks of the frames before it)."""
+    leaves ``out_dir`` as it was (no masks of the frames before it).
+
+    Unlike :func:`preprocessing.scene_io.staged_folder`, which replaces a whole folder, this adds
+    files to one that may already hold other runs' outputs (the runtime writes flat files only).
+    """
     out_dir = Path(out_dir)
     created = next((p for p in (*reversed(out_dir.parents), out_dir) if not p.exists()), None)
     out_dir.mkdir(parents=True, exist_ok=True)
