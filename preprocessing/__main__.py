@@ -71,6 +71,7 @@ from preprocessing.metrics import (
 from preprocessing.plots import plot_histograms, plot_roc
 from preprocessing.registration_file import load_registered_scene, read_registration
 from preprocessing.scene_io import LoadedScene, load_scene, overlay, pair_scene_folders, write_png
+from preprocessing.staged_outputs import staged_outputs
 from preprocessing.thermal import thermal_region
 from preprocessing.threshold_fit import DVI_GRID, NDVI_GRID, fit_index_thresholds, index_score
 from preprocessing.trf import TrfResult, fuse_masks, trf_details
@@ -299,7 +300,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Process the scene folders as the parsed arguments say; return the metrics dict (or {})."""
+    """Process the scene folders as the parsed arguments say; return the metrics dict (or {}).
+
+    The outputs are written into a staging folder and merged into ``args.out`` only when the run
+    ends without error (:func:`preprocessing.staged_outputs.staged_outputs`): a refused input or an
+    interrupt leaves ``args.out`` as it was. Frames skipped for a method's error do not count as
+    an error here: the others' outputs are merged in and ``failed_frames`` lists the skipped ones.
+    """
     methods = parse_methods(args.methods)
     functions = {name: METHODS[name][0] for name in methods}
     fitted = None
@@ -320,7 +327,12 @@ def run(args: argparse.Namespace) -> dict:
                 "--registration already maps IR frames onto visual ones; drop --resize-ir"
             )
         registration = read_registration(args.registration)
-    out: Path = args.out
+    with staged_outputs(args.out) as staging:
+        return _write_outputs(args, staging, scenes, methods, functions, registration, fitted)
+
+
+def _write_outputs(args, out, scenes, methods, functions, registration, fitted) -> dict:
+    """The masks, overlays, JSON records and plots of every scene, written under ``out``."""
     options = {"time_of_day": args.time_of_day, "thermal_classes": args.thermal_classes}
     started = time.perf_counter()
     masks: dict[str, list[np.ndarray]] = {name: [] for name in methods}
@@ -425,35 +437,16 @@ def _percent(value: float, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
-def _files_under(folder: Path) -> set[Path]:
-    return {path for path in folder.rglob("*")} if folder.is_dir() else set()
-
-
-def _remove_new_files(folder: Path, before: set[Path]) -> None:
-    """Remove what this run added under ``folder`` (files, then the folders left empty)."""
-    added = sorted(_files_under(folder) - before, key=lambda path: len(path.parts), reverse=True)
-    for path in added:
-        if path.is_dir():
-            if not any(path.iterdir()):
-                path.rmdir()
-        else:
-            path.unlink(missing_ok=True)
-    if not before and folder.is_dir() and not any(folder.iterdir()):
-        folder.rmdir()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    before = _files_under(args.out)
     try:
         if args.max_histograms < 0:
             raise ValueError(f"--max-histograms must be >= 0, got {args.max_histograms}")
         metrics = run(args)
     except (ValueError, OSError) as error:  # SceneError is a ValueError; messages name the files
         print(f"error: {error}", file=sys.stderr)
-        _remove_new_files(args.out, before)
         return 2
     if metrics.get("methods"):
         for name, result in metrics["methods"].items():

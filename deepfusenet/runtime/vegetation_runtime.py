@@ -1,8 +1,8 @@
 """The robot runtime: vegetation masks from a visual + thermal frame pair with an exported model.
 
 Imports onnxruntime, NumPy, OpenCV and the kit's TensorFlow-free modules only (``image_io``,
-``windowed_inference``, ``onnx_metadata``, ``preprocessing.omni``, ``preprocessing.scene_io``): it
-runs where TensorFlow is not installed.
+``windowed_inference``, ``onnx_metadata``, ``preprocessing.omni``, ``preprocessing.scene_io``,
+``preprocessing.staged_outputs``): it runs where TensorFlow is not installed.
 Every setting (classes, vegetation classes, input names and size, label region) comes from the
 ONNX file's metadata, written by ``export.py``.
 
@@ -42,12 +42,9 @@ import argparse
 import csv
 import io
 import json
-import shutil
 import sys
-import tempfile
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -59,6 +56,7 @@ from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
 from preprocessing.registration_file import Registration, aligned_pair, read_registration
 from preprocessing.scene_io import overlay, pair_scene_folders, write_png
+from preprocessing.staged_outputs import staged_outputs
 
 DEFAULT_THRESHOLD = 0.5
 DEFAULT_BATCH_SIZE = 8
@@ -404,8 +402,8 @@ def process_frames(
     registration unwraps both frames itself, so it cannot be combined with ``unwrapper``.
     ``registration_source`` says where it came from in ``timing.json`` (:func:`model_registration`).
     All or nothing: the files are written into a hidden folder of ``out_dir`` and moved into it
-    once every frame has passed (:func:`files_moved_in_on_success`), so a bad frame leaves ``out_dir`` as it
-    was.
+    once every frame has passed (:func:`preprocessing.staged_outputs.staged_outputs`), so a bad
+    frame leaves ``out_dir`` as it was.
 
     Raises
     ------
@@ -419,38 +417,13 @@ def process_frames(
             f"registration {registration.path} is an O-D rig's: it unwraps both frames with each "
             "camera's calibration itself; drop --calib / --donut-centre / --geometry"
         )
-    with files_moved_in_on_success(out_dir) as staging:
+    with staged_outputs(out_dir) as staging:
         timings = _process_into(
             runtime, pairs, staging, unwrapper, registration, window, stride, label_region,
             threshold, echo,
         )  # fmt: skip
         write_timings(staging, timings, runtime, registration, registration_source)
     return timings
-
-
-@contextmanager
-def files_moved_in_on_success(out_dir: Path) -> Iterator[Path]:
-    """Yield a hidden folder inside ``out_dir`` to write; on success move its files into
-    ``out_dir``, on error remove it and every folder it created, so a frame that fails midway
-    leaves ``out_dir`` as it was (no masks of the frames before it).
-
-    Unlike :func:`preprocessing.scene_io.staged_folder`, which replaces a whole folder, this adds
-    files to one that may already hold other runs' outputs (the runtime writes flat files only).
-    """
-    out_dir = Path(out_dir)
-    created = next((p for p in (*reversed(out_dir.parents), out_dir) if not p.exists()), None)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir))
-    try:
-        yield staging
-        for path in sorted(staging.iterdir()):
-            path.replace(out_dir / path.name)
-    except BaseException:
-        if created is not None:
-            shutil.rmtree(created, ignore_errors=True)
-        raise
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
 
 
 def _check_same_grid(name, visual, thermal, visual_path, thermal_path) -> None:

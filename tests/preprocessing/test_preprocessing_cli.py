@@ -234,3 +234,20 @@ def test_a_colour_photograph_given_as_thermal_is_refused_naming_it(tmp_path, cap
     err = capsys.readouterr().err
     assert str(photo) in err and "colour photograph" in err
     assert not out.exists()  # s0's masks, written before s1 was read, are removed again
+
+
+def test_a_refused_rerun_leaves_an_earlier_runs_out_byte_identical(tmp_path, capsys):
+    root = _scene_folder(tmp_path / "in", n=2)
+    out = tmp_path / "out"
+    assert main(_args(root, out, "--time-of-day", "day")) == 0
+    (out / "notes.txt").write_text("not this command's")
+    before = {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    # the rerun writes s0's files (replacing the earlier ones) before it reaches the bad s1
+    cv2.imwrite(str(root / "visual" / "s0.png"), np.full((48, 64, 3), (20, 200, 20), np.uint8))
+    cv2.imwrite(str(root / "ir" / "s1.png"), np.full((48, 64, 3), (0, 0, 255), np.uint8))
+    assert main(_args(root, out, "--time-of-day", "day")) == 2
+    assert "colour photograph" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+    assert sorted(p.name for p in out.iterdir()) == [
+        "masks", "metrics.json", "notes.txt", "overlays", "plots", "thresholds.json",
+    ]  # fmt: skip
