@@ -413,6 +413,16 @@ def test_runtime_refuses_a_folder_where_a_frame_is_expected(bad, tiny_onnx, tmp_
     assert "s1.png" in err
 
 
+def test_runtime_refuses_an_out_that_is_a_file(tiny_onnx, tmp_path, capsys):
+    root = scene_folder(tmp_path / "scenes")
+    out = tmp_path / "out"
+    out.write_bytes(b"not a folder")
+    err = check_refused("deepfusenet.runtime.vegetation_runtime", ["--model", tiny_onnx,
+                        "--visual", root / "visual", "--thermal", root / "ir", "--out", out],
+                        tmp_path, out, capsys)  # fmt: skip
+    assert "is a file" in err and out.read_bytes() == b"not a folder"
+
+
 def test_runtime_refusal_leaves_an_earlier_runs_masks_as_they_were(bad, tiny_onnx, tmp_path,
                                                                    capsys):  # fmt: skip
     root = scene_folder(tmp_path / "scenes", ir=bad["truncated.png"].read_bytes())

@@ -695,7 +695,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             label_region=args.label_region,
             threshold=threshold,
         )
-    except ValueError as error:
+    except (ValueError, FileExistsError) as error:  # FileExistsError: --out is a file, a clash
         print(f"deepfusenet.runtime.vegetation_runtime: error: {error}", file=sys.stderr)
         return 2
     total = sum(t.total_s for t in timings)
