@@ -7,13 +7,22 @@ Per stream, a convolutional autoencoder learns, without labels, to reconstruct i
     -> [KLSparsity(rho, beta): the eq. 26-27 penalty, training only]
     -> Conv2DTranspose 32 3x3 stride 2 relu -> Conv2DTranspose 3 3x3 stride 2 sigmoid = x_hat
 
-with cost ``mean((x - x_hat)^2) + beta * sum_j KL(rho || rho_hat_j)``. ``C`` is 64 by default
-(the code works on a downscaled image: the classes differ in colour, temperature and texture
-statistics, not in fine detail, and it keeps the SAFE stage cheap).
+with cost (eq. 25, 27) ``J = mean_i 1/2 ||x_i - x_hat_i||^2 + beta * sum_j KL(rho || rho_hat_j)``:
+the squared error *summed* over the C x C x 3 outputs of an example, averaged over the batch
+(:func:`reconstruction_cost`). ``C`` is 64 by default (the code works on a downscaled image: the
+classes differ in colour, temperature and texture statistics, not in fine detail, and it keeps
+the SAFE stage cheap).
 
-SAFE-CNN feeds the two frozen encoders' code maps, concatenated along channels, to a fusion CNN of
-two Conv2D + ReLU + MaxPool layers and a softmax. Inputs ``visual`` and ``thermal`` take raw 0-255
-pixels; the model contains only standard layers (the penalty layer is not part of the encoders).
+The autoencoder computes in float32 whatever the global precision policy: under bfloat16 the codes
+collapse (measured on CWFID: mean code activation 0.0004 against 0.10 in float32, the sparsity
+target 0.05 missed by two orders of magnitude), and the model is small enough that bf16 saves
+nothing worth that.
+
+SAFE-CNN feeds the two frozen encoders' code maps, concatenated along channels (and, with
+``code_norm``, standardised per channel by a frozen BatchNormalization set to the training codes'
+statistics, :func:`set_code_norm`), to a fusion CNN of two Conv2D + ReLU + MaxPool layers and a
+softmax (section 3.3.5). Inputs ``visual`` and ``thermal`` take raw 0-255 pixels; the model
+contains only standard layers (the penalty layer is not part of the encoders).
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ import keras
 import numpy as np
 from keras import layers
 
-from deepfusenet.models.bottleneck import compile_classifier
+from deepfusenet.models.frozen_norm import set_standardisation
 from deepfusenet.models.model_io import saved_layer
 from deepfusenet.models.sparsity import KLSparsity, validate_sparsity
 
@@ -34,6 +43,13 @@ AUTOENCODER_PREFIX = "autoencoder_"
 TARGET_SUFFIX = "_target"
 #: Suffix of the layer that gives the sigmoid code.
 CODE_SUFFIX = "_code"
+#: The frozen standardisation of SAFE-CNN's concatenated codes.
+CODE_NORM = "safe_code_norm"
+#: Its epsilon: sparse codes vary little (variances ~1e-3 at initialisation), which Keras'
+#: default 1e-3 would damp to half
+CODE_NORM_EPSILON = 1e-5
+#: The autoencoders' compute dtype (see the module docstring for why not bf16).
+AUTOENCODER_DTYPE = "float32"
 
 
 def _stream_of(autoencoder: keras.Model) -> str:
@@ -81,11 +97,21 @@ def build_autoencoder(
     if code_input_size % 4 or code_input_size < 8:
         raise ValueError(f"code input size {code_input_size}: expected a multiple of 4, >= 8")
     inputs = keras.Input(shape=(image_size, image_size, 3), name=stream)
-    x = layers.Resizing(code_input_size, code_input_size, name=f"{stream}_resize")(inputs)
-    target = layers.Rescaling(1.0 / 255.0, name=f"{stream}{TARGET_SUFFIX}")(x)
-    x = layers.Conv2D(32, 3, strides=2, padding="same", activation="relu", name=f"{stream}_enc1")(
-        target
-    )
+    x = layers.Resizing(
+        code_input_size, code_input_size, name=f"{stream}_resize", dtype=AUTOENCODER_DTYPE
+    )(inputs)
+    target = layers.Rescaling(
+        1.0 / 255.0, name=f"{stream}{TARGET_SUFFIX}", dtype=AUTOENCODER_DTYPE
+    )(x)
+    x = layers.Conv2D(
+        32,
+        3,
+        strides=2,
+        padding="same",
+        activation="relu",
+        name=f"{stream}_enc1",
+        dtype=AUTOENCODER_DTYPE,
+    )(target)
     code = layers.Conv2D(
         code_filters,
         3,
@@ -93,10 +119,17 @@ def build_autoencoder(
         padding="same",
         activation="sigmoid",
         name=f"{stream}{CODE_SUFFIX}",
+        dtype=AUTOENCODER_DTYPE,
     )(x)
-    x = KLSparsity(rho, beta, name=f"{stream}_sparsity")(code)
+    x = KLSparsity(rho, beta, name=f"{stream}_sparsity", dtype=AUTOENCODER_DTYPE)(code)
     x = layers.Conv2DTranspose(
-        32, 3, strides=2, padding="same", activation="relu", name=f"{stream}_dec1"
+        32,
+        3,
+        strides=2,
+        padding="same",
+        activation="relu",
+        name=f"{stream}_dec1",
+        dtype=AUTOENCODER_DTYPE,
     )(x)
     outputs = layers.Conv2DTranspose(
         3,
@@ -105,14 +138,27 @@ def build_autoencoder(
         padding="same",
         activation="sigmoid",
         name=f"{stream}_reconstruction",
-        dtype="float32",
+        dtype=AUTOENCODER_DTYPE,
     )(x)
     return keras.Model(inputs, outputs, name=f"{AUTOENCODER_PREFIX}{stream}")
 
 
+@keras.saving.register_keras_serializable(package="deepfusenet")
+def reconstruction_cost(target, reconstruction):
+    """Eq. 25: ``1/2 ||x - x_hat||^2`` per example, summed over its (C, C, 3) outputs -> (B,).
+
+    Keras averages it over the batch, which is eq. 27's ``1/m`` sum. (A per-pixel mean instead
+    would shrink the reconstruction term by ``C * C * 3 / 2`` = 6144 at C = 64 against the
+    sparsity penalty, which then switches the code off: measured on CWFID, reconstruction MSE
+    0.012 against 0.017 for the mean image, and a code probe 0.07 below this cost's.)
+    """
+    error = keras.ops.cast(reconstruction, "float32") - keras.ops.cast(target, "float32")
+    return 0.5 * keras.ops.sum(keras.ops.square(error), axis=(1, 2, 3))
+
+
 def compile_autoencoder(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:
-    """Adam on the mean squared reconstruction error (the sparsity penalty is added by the model)."""
-    model.compile(optimizer=keras.optimizers.Adam(learning_rate), loss="mse")
+    """Adam on :func:`reconstruction_cost` (the sparsity penalty is added by the model)."""
+    model.compile(optimizer=keras.optimizers.Adam(learning_rate), loss=reconstruction_cost)
     return model
 
 
@@ -130,9 +176,20 @@ def encoder_from_autoencoder(autoencoder: keras.Model, stream: str) -> keras.Mod
 
 
 def build_safe_cnn(
-    visual_encoder: keras.Model, thermal_encoder: keras.Model, n_classes: int
+    visual_encoder: keras.Model,
+    thermal_encoder: keras.Model,
+    n_classes: int,
+    code_norm: bool = False,
 ) -> keras.Model:
     """SAFE-CNN: frozen encoders -> concatenated codes -> 2 x (Conv2D+ReLU+MaxPool) -> softmax.
+
+    Parameters
+    ----------
+    visual_encoder, thermal_encoder : :func:`encoder_from_autoencoder` of each stream (frozen here)
+    n_classes : number of classes K
+    code_norm : a frozen per-channel standardisation ``safe_code_norm`` of the concatenated codes
+        (set it with :func:`set_code_norm`): sparse codes are small (a mean near rho), so without
+        it the first convolution sees inputs far from the scale its initialisation assumes
 
     Returns
     -------
@@ -156,6 +213,10 @@ def build_safe_cnn(
     codes = layers.Concatenate(name="safe_codes")(
         [visual_encoder(visual), thermal_encoder(thermal)]
     )
+    if code_norm:
+        codes = layers.BatchNormalization(
+            epsilon=CODE_NORM_EPSILON, name=CODE_NORM, trainable=False
+        )(codes)
     x = layers.Conv2D(32, 3, padding="same", activation="relu", name="safe_conv1")(codes)
     x = layers.MaxPooling2D(2, name="safe_pool1")(x)
     x = layers.Conv2D(64, 3, padding="same", activation="relu", name="safe_conv2")(x)
@@ -166,6 +227,18 @@ def build_safe_cnn(
     return keras.Model({"visual": visual, "thermal": thermal}, outputs, name="safe_cnn")
 
 
-def compile_safe_cnn(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:
-    """Adam with sparse categorical cross-entropy and accuracy."""
-    return compile_classifier(model, keras.optimizers.Adam(learning_rate))
+def safe_codes(safe_cnn: keras.Model, inputs: dict, batch_size: int) -> np.ndarray:
+    """The concatenated codes SAFE-CNN sees: (N, C/4, C/4, 2F) float32, before ``code_norm``."""
+    model = keras.Model(safe_cnn.input, saved_layer(safe_cnn, "safe_codes").output)
+    return np.asarray(model.predict(inputs, batch_size=batch_size, verbose=0), dtype=np.float32)
+
+
+def set_code_norm(safe_cnn: keras.Model, codes: np.ndarray) -> None:
+    """Set ``safe_code_norm`` to the per-channel mean and variance of the training ``codes``.
+
+    Parameters
+    ----------
+    safe_cnn : :func:`build_safe_cnn` with ``code_norm=True``
+    codes : (N, H, W, 2F) training codes (:func:`safe_codes`)
+    """
+    set_standardisation(saved_layer(safe_cnn, CODE_NORM), codes)

@@ -133,7 +133,7 @@ class FitRecipe:
 
 @dataclass(frozen=True)
 class Recipe:
-    """Every setting of the patch stages (bottleneck, finetune, fuse) of one recipe.
+    """Every setting of the patch stages (bottleneck, finetune, fuse; SAFE-CNN) of one recipe.
 
     Attributes
     ----------
@@ -155,6 +155,9 @@ class Recipe:
     bottleneck, finetune, fuse : the fits of the stages; ``fuse`` fits the fusion head on frozen
         embeddings (``None`` when the recipe fuses jointly only, as A.14)
     fuse_joint : the joint fit of fusion head + trainable blocks (``None``: none)
+    safe_cnn : the fit of SAFE-CNN on the frozen sparse encoders (autoencoder stage); with
+        ``feature_norm`` its codes are standardised too. The thesis gives no SAFE-CNN training
+        settings (no listing), so ``thesis`` and ``legacy`` keep what the kit used before recipes
     """
 
     name: str
@@ -169,6 +172,7 @@ class Recipe:
     finetune: FitRecipe
     fuse: FitRecipe | None
     fuse_joint: FitRecipe | None
+    safe_cnn: FitRecipe
     thesis_slips: bool = False
     sources: dict[str, str] = field(default_factory=dict)
 
@@ -202,7 +206,13 @@ KIT = Recipe(
         "adamw", 5e-6, epochs=4, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
         warmup_epochs=1, patience=3, restore_best=True, initial_candidate=True,
     ),
+    safe_cnn=FitRecipe(
+        "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
+        patience=10, restore_best=True,
+    ),
 )  # fmt: skip
+#: SAFE-CNN's fit before recipes (Adam 1e-3, 20 epochs): no listing gives the thesis's
+PRE_RECIPE_SAFE_CNN = FitRecipe("adam", 1e-3, epochs=20, batch_size=16)
 THESIS = Recipe(
     name="thesis",
     input_scaling="unit",
@@ -218,6 +228,7 @@ THESIS = Recipe(
     finetune=FitRecipe("sgd", 5e-4, epochs=30, batch_size=32, momentum=0.5),
     fuse=None,
     fuse_joint=FitRecipe("sgd", 1e-6, epochs=1, batch_size=64, momentum=0.7),
+    safe_cnn=PRE_RECIPE_SAFE_CNN,
 )
 LEGACY = Recipe(
     name="legacy",
@@ -232,11 +243,12 @@ LEGACY = Recipe(
     finetune=FitRecipe("sgd", 5e-4, epochs=4, batch_size=16, momentum=0.5, step_schedule=True),
     fuse=FitRecipe("adam", 1e-3, epochs=10, batch_size=16),
     fuse_joint=None,
+    safe_cnn=PRE_RECIPE_SAFE_CNN,
 )
 BUILT_IN = {"kit": KIT, "thesis": THESIS, "legacy": LEGACY}
 #: recipe fits per ``--<stage>-epochs`` option (``fuse`` sets both fusion fits)
 EPOCH_FITS = {"bottleneck": ("bottleneck",), "finetune": ("finetune",),
-              "fuse": ("fuse", "fuse_joint")}  # fmt: skip
+              "fuse": ("fuse", "fuse_joint"), "safe_cnn": ("safe_cnn",)}  # fmt: skip
 #: thesis_slips: A.14's infrared stream, head trained 1 epoch (``epochs=1``), the later fits
 #: run from ``initial_epoch`` equal to ``epochs`` and train nothing
 SLIP_EPOCHS = {"bottleneck": 1, "finetune": 0}
@@ -302,7 +314,7 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
         recipe = replace(recipe, fuse_last_block=options.fuse_last_block)
         sources["fuse_last_block"] = "--fuse-last-block"
     fit_changes: dict[str, dict] = {
-        fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint")
+        fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint", "safe_cnn")
     }
     for option, key, value in (
         ("--batch-size", "batch_size", options.batch_size),

@@ -52,9 +52,10 @@ from deepfusenet.models.autoencoder import (
     build_autoencoder,
     build_safe_cnn,
     compile_autoencoder,
-    compile_safe_cnn,
     encoder_from_autoencoder,
     reconstruction_target,
+    safe_codes,
+    set_code_norm,
 )
 from deepfusenet.models.backbone import (
     AUTO,
@@ -130,7 +131,7 @@ PRECISION_REQUESTS = ("auto", *PRECISIONS)
 #: batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)
 DEFAULT_BATCH_SIZE = 16
 #: the stages whose fits the recipe sets (:mod:`deepfusenet.training.recipe`)
-RECIPE_STAGES = ("bottleneck", "finetune", "fuse")
+RECIPE_STAGES = ("bottleneck", "finetune", "fuse", "safe_cnn")
 # checkpoint names of each stage (removed once the stage is finished)
 STAGE_MODELS = {
     "bottleneck": ["bottleneck_visual", "bottleneck_thermal"],
@@ -1013,21 +1014,29 @@ class Training:
             visual, thermal, _ = self.arrays(split)
             return {"visual": visual, "thermal": thermal}
 
-        safe_cnn, history = self.fit(
-            lambda: compile_safe_cnn(
-                build_safe_cnn(encoders["visual"], encoders["thermal"], len(self.classes))
-            ),
+        recipe = self.recipe
+        code_norm = recipe.feature_norm
+
+        def build_safe():
+            model = build_safe_cnn(
+                encoders["visual"], encoders["thermal"], len(self.classes), code_norm=code_norm
+            )
+            if code_norm:
+                set_code_norm(model, safe_codes(model, inputs("train"), self.batch_size))
+            return model
+
+        safe_cnn, history, facts = self.fit_recipe(
+            build_safe,
             "safe_cnn",
-            self.epochs("safe_cnn"),
+            recipe.safe_cnn,
             x=inputs("train"),
             y=self.labels("train"),
-            batch_size=self.batch_size,
-            shuffle=True,
-            validation_data=self.validation(inputs),
+            validation=self.validation(inputs),
         )
         save_model(safe_cnn, self.run.model_path("safe_cnn"))
         probabilities = safe_cnn.predict(inputs("test"), verbose=0)
         self.record("safe_cnn", probabilities, self.labels("test"), history)
+        self.note_fit("safe_cnn", facts)
 
     def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> None:
         """SAFE-CNN's own baseline: the linear probes of the frozen encoders' pooled codes.

@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 
 from deepfusenet.models.autoencoder import (
+    CODE_NORM_EPSILON,
     build_autoencoder,
     build_safe_cnn,
     compile_autoencoder,
     encoder_from_autoencoder,
+    reconstruction_cost,
     reconstruction_target,
+    safe_codes,
+    set_code_norm,
 )
 from deepfusenet.models.sparsity import kl_sparsity_penalty
 
@@ -37,11 +41,12 @@ def test_autoencoder_learns_to_reconstruct_and_sparsify():
     rng = np.random.default_rng(0)
     x = np.repeat(rng.uniform(0, 255, (16, 1, 1, 3)), 32, axis=1).repeat(32, axis=2)
     model = compile_autoencoder(
-        build_autoencoder(32, "thermal", rho=0.05, beta=0.5, code_input_size=16), learning_rate=3e-3
+        build_autoencoder(32, "thermal", rho=0.05, beta=3.0, code_input_size=16), learning_rate=1e-2
     )
     target = reconstruction_target(model, x, 8)
     history = model.fit(x, target, batch_size=8, epochs=15, verbose=0)
-    assert history.history["loss"][-1] < 0.5 * history.history["loss"][0]
+    # measured 53.8 -> 28.4 (eq. 25's summed error plus the penalty)
+    assert history.history["loss"][-1] < 0.6 * history.history["loss"][0]
     code = np.asarray(encoder_from_autoencoder(model, "thermal")(x))
     assert code.mean() < 0.3  # pulled from ~0.5 towards rho
 
@@ -53,7 +58,7 @@ def _train(beta: float, epochs: int = 40):
     x = np.repeat(rng.uniform(0, 255, (16, 1, 1, 3)), 32, axis=1).repeat(32, axis=2)
     model = compile_autoencoder(
         build_autoencoder(32, "thermal", rho=0.05, beta=beta, code_input_size=16),
-        learning_rate=3e-3,
+        learning_rate=1e-2,
     )
     target = reconstruction_target(model, x, 8)  # the input, as the model sees it
     model.fit(x, target, batch_size=8, epochs=epochs, verbose=0)
@@ -66,15 +71,38 @@ def _train(beta: float, epochs: int = 40):
 
 def test_sparse_autoencoder_reconstructs_its_input_with_a_sparse_code():
     """Reconstruction and sparsity checked apart; beta = 0 is the control for the sparsity."""
-    mse, mean_image_mse, mean_code = _train(beta=0.1)
-    # reconstruction: better than any input-ignoring output (measured 0.0696 vs 0.0815)
+    mse, mean_image_mse, mean_code = _train(beta=10.0)
+    # reconstruction: better than any input-ignoring output (measured 0.0489 vs 0.0815)
     assert mse < 0.9 * mean_image_mse
-    # sparsity: the mean code activation reaches rho = 0.05 (measured 0.050; 0.50 untrained)
+    # sparsity: the mean code activation reaches rho = 0.05 (measured 0.059; 0.50 untrained)
     assert mean_code == pytest.approx(0.05, abs=0.02)
 
     control_mse, _, control_code = _train(beta=0.0)
-    assert control_mse < 0.5 * mean_image_mse  # it reconstructs too (measured 0.017) ...
-    assert control_code > 0.3  # ... but without the penalty its code is not sparse (0.66)
+    assert control_mse < 0.5 * mean_image_mse  # it reconstructs too (measured 0.0089) ...
+    assert control_code > 0.3  # ... but without the penalty its code is not sparse (0.51)
+
+
+def test_reconstruction_cost_is_half_the_summed_squared_error_per_example():
+    """Eq. 25, not a per-pixel mean: the error of every output counts, per example."""
+    rng = np.random.default_rng(1)
+    target = rng.uniform(0, 1, (3, 4, 4, 3)).astype(np.float32)
+    reconstruction = rng.uniform(0, 1, (3, 4, 4, 3)).astype(np.float32)
+    cost = np.asarray(reconstruction_cost(target, reconstruction))
+    expected = 0.5 * ((target - reconstruction) ** 2).sum(axis=(1, 2, 3))
+    assert cost.shape == (3,)
+    np.testing.assert_allclose(cost, expected, rtol=1e-5)
+
+
+def test_autoencoder_computes_in_float32_under_a_bfloat16_policy():
+    """bf16 switches the sparse code off (module docstring), so the autoencoder stays float32."""
+    previous = keras.config.dtype_policy()
+    keras.config.set_dtype_policy("mixed_bfloat16")
+    try:
+        model = build_autoencoder(32, "visual", code_input_size=16)
+    finally:
+        keras.config.set_dtype_policy(previous)
+    compute = {layer.name: layer.compute_dtype for layer in model.layers[1:]}
+    assert set(compute.values()) == {"float32"}, compute
 
 
 def test_safe_cnn_inputs_and_frozen_encoders():
@@ -93,3 +121,25 @@ def test_safe_cnn_inputs_and_frozen_encoders():
     x = np.zeros((1, 32, 32, 3), dtype=np.float32)
     probabilities = np.asarray(model({"visual": x, "thermal": x}))
     assert probabilities.sum() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_safe_cnn_code_norm_standardises_the_training_codes():
+    encoders = [
+        encoder_from_autoencoder(build_autoencoder(32, s, code_input_size=16), s)
+        for s in ("visual", "thermal")
+    ]
+    model = build_safe_cnn(*encoders, n_classes=3, code_norm=True)
+    rng = np.random.default_rng(2)
+    inputs = {
+        s: rng.uniform(0, 255, (6, 32, 32, 3)).astype(np.float32) for s in ("visual", "thermal")
+    }
+    codes = safe_codes(model, inputs, batch_size=3)
+    assert codes.shape == (6, 4, 4, 32)
+    set_code_norm(model, codes)
+    normed = np.asarray(keras.Model(model.input, model.get_layer("safe_code_norm").output)(inputs))
+    flat, raw = normed.reshape(-1, normed.shape[-1]), codes.reshape(-1, codes.shape[-1])
+    expected = (raw - raw.mean(axis=0)) / np.sqrt(raw.var(axis=0) + CODE_NORM_EPSILON)
+    np.testing.assert_allclose(flat, expected, atol=2e-3)
+    # the untrained codes vary little (variances ~1e-4), yet come out near unit variance
+    assert raw.var(axis=0).max() < 2e-3 and flat.var(axis=0).min() > 0.85
+    assert "safe_code_norm" not in {w.path.split("/")[0] for w in model.trainable_weights}
