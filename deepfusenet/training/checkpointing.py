@@ -5,6 +5,8 @@ to ``CHECKPOINTS/<name>-epoch<k>.keras`` and then, as the commit point, writes
 ``CHECKPOINTS/<name>.json`` = {"epochs_done": k, "model_file": ..., "history": {...}} atomically;
 the previous epoch's file is removed afterwards. A run killed mid-epoch therefore resumes from
 the last *finished* epoch: no finished epoch is lost or repeated, the unfinished one is redone.
+An epoch after which a callback stopped the fit (early stopping, ``model.stop_training``) is
+recorded as ``"stopped": true``, so a resumed fit that had stopped early trains no further.
 A record whose model file is gone is an error (:class:`CheckpointMissingError`), never a silent
 restart that would drop the recorded epochs.
 
@@ -53,9 +55,16 @@ class EpochCheckpoint(keras.callbacks.Callback):
         previous = read_json(state_path, {})
         model_file = f"{self.name}-epoch{epoch + 1}.keras"
         save_model(self.model, self.folder / model_file)
+        # the callbacks before this one (early stopping) have decided by now
+        stopped = bool(getattr(self.model, "stop_training", False))
         write_json(
             state_path,
-            {"epochs_done": epoch + 1, "model_file": model_file, "history": self.history},
+            {
+                "epochs_done": epoch + 1,
+                "model_file": model_file,
+                "history": self.history,
+                "stopped": stopped,
+            },
         )
         old = previous.get("model_file")
         if old and old != model_file:
@@ -137,7 +146,8 @@ def fit_resumable(
                 f"epochs of {name}, but its model file {model_path} is missing"
             )
         model = load_model(model_path)
-        initial_epoch = int(state["epochs_done"])
+        # a fit that stopped early is finished: resuming it must not train on
+        initial_epoch = epochs if state.get("stopped") else int(state["epochs_done"])
         history = state["history"]
         log(f"  {name}: resuming after epoch {initial_epoch}/{epochs}")
     else:
@@ -156,5 +166,8 @@ def fit_resumable(
                 reseed(model, epoch_seed(seed, name, epoch))
                 kwargs = fit_kwargs(epoch) if callable(fit_kwargs) else fit_kwargs
                 model.fit(**kwargs, epochs=epoch + 1, initial_epoch=epoch, callbacks=every)
+                # one fit per epoch: a callback's stop (early stopping) ends the loop here
+                if model.stop_training:
+                    break
         history = checkpoint.history
     return model, history

@@ -126,3 +126,36 @@ def test_an_input_per_epoch_needs_a_seed(tmp_path):
     with pytest.raises(TypeError, match="needs a seed"):
         fit_resumable(build, folder=tmp_path, name="m", epochs=1, resume=False,
                       fit_kwargs=lambda epoch: {}, log=lambda _: None)  # fmt: skip
+
+
+class StopAfter(keras.callbacks.Callback):
+    """Early stopping's effect, deterministic: stop the fit at the end of epoch ``last``."""
+
+    def __init__(self, last: int):
+        super().__init__()
+        self.last = last
+
+    def on_epoch_end(self, epoch, logs=None):
+        if epoch == self.last:
+            self.model.stop_training = True
+
+
+@pytest.mark.parametrize("seed", [None, 0])
+def test_a_callback_stop_ends_the_fit_and_a_resume_does_not_train_on(tmp_path, seed):
+    """With a seed the fit runs one model.fit per epoch; a stop must still end it (and stay)."""
+    rng = np.random.default_rng(0)
+    fit = {"x": rng.normal(size=(8, 4)), "y": rng.integers(0, 2, 8), "batch_size": 4, "verbose": 0}
+
+    def run(resume, recorder):
+        return fit_resumable(
+            build, folder=tmp_path, name="m", epochs=10, resume=resume, fit_kwargs=fit,
+            callbacks=[StopAfter(2), recorder], log=lambda _: None, seed=seed,
+        )  # fmt: skip
+
+    first = RecordEpochs()
+    _, history = run(False, first)
+    assert first.begun == [0, 1, 2] and len(history["loss"]) == 3
+    assert checkpoint_state(tmp_path, "m")["stopped"] is True
+    again = RecordEpochs()
+    _, history = run(True, again)
+    assert again.begun == [] and len(history["loss"]) == 3
