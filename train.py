@@ -155,6 +155,13 @@ def build_parser() -> argparse.ArgumentParser:
         "fusion head (default: the recipe's)",
     )
     training.add_argument(
+        "--probe-init",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the bottleneck heads start as the run's linear probe, and that start competes as "
+        "epoch 0 for the best epoch (default: the recipe's; on in kit)",
+    )
+    training.add_argument(
         "--stages",
         nargs="+",
         default=list(STAGES),
@@ -480,6 +487,7 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         label_smoothing=args.label_smoothing,
         patience=args.patience,
         fuse_last_block=args.fuse_last_block,
+        probe_init=args.probe_init,
         thesis_slips=args.thesis_slips,
     )
     if recorded is None:

@@ -602,3 +602,16 @@ def test_a_run_from_before_recipes_resumes_with_the_legacy_recipe(tiny_sample, t
     assert json.loads((out / "args.json").read_text())["recipe"] == "legacy"
     assert train.main(["--resume", "--out", str(out), "--recipe", "kit"]) == 2
     assert "--recipe 'kit' (recorded: 'legacy')" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("flag", "value"), [([], None), (["--probe-init"], True),
+                                              (["--no-probe-init"], False)])  # fmt: skip
+def test_probe_init_option_reaches_the_config_and_the_recipe(tmp_path, flag, value):
+    from deepfusenet.training.recipe import RecipeOptions, resolve_recipe
+
+    args = train.build_parser().parse_args(["--data", str(tmp_path), "--out", str(tmp_path / "r"),
+                                            *flag])  # fmt: skip
+    config = train.config_from_args(args)
+    assert config.probe_init is value
+    recipe = resolve_recipe(config.recipe, RecipeOptions(init_from_probe=config.probe_init))
+    assert recipe.init_from_probe is (True if value is None else value)  # the kit's default: on

@@ -27,10 +27,10 @@ trainable), and :func:`copy_joint_weights` writes the trained layers back into t
 from __future__ import annotations
 
 import keras
-import numpy as np
 from keras import layers
 
 from deepfusenet.models.bottleneck import HEAD_DROPOUT, HEAD_UNITS, Head, compile_classifier
+from deepfusenet.models.logit_carry import LOGIT_OFFSET, carry_logits
 from deepfusenet.models.model_io import saved_layer
 
 #: Layer names of the fusion head, reused as they are in the merged ``deepfusenet`` model.
@@ -222,10 +222,6 @@ def copy_joint_weights(
     return saved_layer(joint, FUSION_HEAD)
 
 
-#: offset that keeps the copied stream logits positive through ``fusion_fc1``'s relu
-LOGIT_OFFSET = 100.0
-
-
 def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, keras.Model]):
     """Start a ``features`` fusion head as the product of the two streams' softmax outputs.
 
@@ -234,7 +230,8 @@ def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, 
     K the thermal stream's; ``predictions`` adds the two per class, so the head starts out as
     ``softmax(z_visual + z_thermal)`` (the offsets cancel in the softmax) and training moves on
     from the streams' own decision instead of from random weights. The other units keep their
-    random initialisation with zero weight into ``predictions``, free to learn.
+    random initialisation with zero weight into ``predictions``, free to learn
+    (:func:`deepfusenet.models.logit_carry.carry_logits`).
 
     Parameters
     ----------
@@ -247,31 +244,22 @@ def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, 
         A ``probabilities`` head, or ``fusion_fc1`` narrower than 2K units.
     """
     fc1, predictions = saved_layer(fusion_head, FUSION_FC1), saved_layer(fusion_head, PREDICTIONS)
-    kernel, bias = (np.array(w) for w in fc1.get_weights())
-    out_kernel, out_bias = (np.array(w) for w in predictions.get_weights())
-    n_classes = out_kernel.shape[1]
-    if fusion_level(fusion_head) != "features" or kernel.shape[1] < 2 * n_classes:
+    inputs, units = fc1.kernel.shape
+    n_classes = predictions.kernel.shape[1]
+    if fusion_level(fusion_head) != "features" or units < 2 * n_classes:
         raise ValueError(
             f"init_fusion_from_streams needs a features fusion head with >= {2 * n_classes} "
-            f"fusion_fc1 units; got {fusion_level(fusion_head)} with {kernel.shape[1]}"
+            f"fusion_fc1 units; got {fusion_level(fusion_head)} with {units}"
         )
-    width = kernel.shape[0] // 2
-    out_kernel[:] = 0.0
-    out_bias[:] = 0.0
-    for index, stream in enumerate(("visual", "thermal")):
-        stream_kernel, stream_bias = Head.of(
-            stream_models[stream], stream
-        ).predictions.get_weights()
-        rows, units = (
+    width = inputs // 2
+    sources = [
+        (
             slice(index * width, (index + 1) * width),
-            slice(index * n_classes, (index + 1) * n_classes),
+            *Head.of(stream_models[stream], stream).predictions.get_weights(),
         )
-        kernel[:, units] = 0.0
-        kernel[rows, units] = stream_kernel
-        bias[units] = stream_bias + LOGIT_OFFSET
-        out_kernel[units, :] = np.eye(n_classes)
-    fc1.set_weights([kernel, bias])
-    predictions.set_weights([out_kernel, out_bias])
+        for index, stream in enumerate(("visual", "thermal"))
+    ]
+    carry_logits(fc1, predictions, sources, LOGIT_OFFSET)
 
 
 def compile_fusion_head(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:

@@ -31,6 +31,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from deepfusenet.training.evaluation import confusion_matrix, metrics_from_confusion
+from deepfusenet.training.probe_weights import ProbeWeights
 
 #: Inverse L2 regularisation strengths tried on the validation split.
 C_GRID = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
@@ -138,6 +139,22 @@ def fit_linear_probe(
     c_grid: Sequence[float] = C_GRID,
     seed: int = 0,
 ) -> dict:
+    """The scores of :func:`fitted_linear_probe` (its ``result``)."""
+    return fitted_linear_probe(
+        train, test, classes, vegetation_classes, val=val, c_grid=c_grid, seed=seed
+    )[0]
+
+
+def fitted_linear_probe(
+    train: tuple[np.ndarray, np.ndarray],
+    test: tuple[np.ndarray, np.ndarray],
+    classes: Sequence[str],
+    vegetation_classes: Sequence[str],
+    *,
+    val: tuple[np.ndarray, np.ndarray] | None = None,
+    c_grid: Sequence[float] = C_GRID,
+    seed: int = 0,
+) -> tuple[dict, ProbeWeights]:
     """Logistic regression on ``(features, labels)`` of train, ``C`` chosen on val, scored on test.
 
     Parameters
@@ -151,11 +168,13 @@ def fit_linear_probe(
 
     Returns
     -------
-    dict
+    result : dict
         ``accuracy``, ``vegetation_tpr``, ``vegetation_fpr`` (test), ``C`` (chosen),
         ``c_selection``, ``val_accuracy`` (of the chosen ``C``, None without val),
         ``val_accuracy_by_c``, ``converged``, ``n_features``, ``n_train``, ``confusion_matrix``
         (rows = true class, columns = predicted, ``classes`` order).
+    weights : :class:`~deepfusenet.training.probe_weights.ProbeWeights` of the chosen ``C``
+        (standardiser and coefficients; kept out of ``result``, which goes to metrics.json)
 
     Raises
     ------
@@ -206,7 +225,7 @@ def fit_linear_probe(
     predicted = _probabilities(model, x_test, k).argmax(axis=1)
     confusion = confusion_matrix(y_test, predicted, k)
     metrics = metrics_from_confusion(confusion, list(classes), list(vegetation_classes))
-    return {
+    result = {
         "accuracy": metrics["accuracy"],
         "vegetation_tpr": metrics["vegetation_tpr"],
         "vegetation_fpr": metrics["vegetation_fpr"],
@@ -219,6 +238,7 @@ def fit_linear_probe(
         "n_train": int(len(y_train)),
         "confusion_matrix": metrics["confusion_matrix"],
     }
+    return result, ProbeWeights.from_model(model, mean, std, k)
 
 
 def linear_probes(
@@ -231,6 +251,28 @@ def linear_probes(
     seed: int = 0,
     features_note: str = FEATURES_NOTE,
 ) -> dict:
+    """The scores of :func:`fitted_linear_probes` (what ``metrics.json["linear_probe"]`` holds)."""
+    return fitted_linear_probes(
+        features,
+        labels,
+        classes,
+        vegetation_classes,
+        c_grid=c_grid,
+        seed=seed,
+        features_note=features_note,
+    )[0]
+
+
+def fitted_linear_probes(
+    features: Mapping[str, Mapping[str, np.ndarray]],
+    labels: Mapping[str, np.ndarray],
+    classes: Sequence[str],
+    vegetation_classes: Sequence[str],
+    *,
+    c_grid: Sequence[float] = C_GRID,
+    seed: int = 0,
+    features_note: str = FEATURES_NOTE,
+) -> tuple[dict, dict[str, ProbeWeights]]:
     """The ``visual``, ``thermal`` and ``concatenated`` probes of a two-stream run.
 
     Parameters
@@ -245,9 +287,10 @@ def linear_probes(
 
     Returns
     -------
-    dict : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus ``features``
-    (``features_note``) and ``c_grid``; what ``metrics.json["linear_probe"]`` (and its
-    ``safe_codes``) holds.
+    result : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus
+        ``features`` (``features_note``) and ``c_grid``; what ``metrics.json["linear_probe"]``
+        (and its ``safe_codes``) holds
+    weights : ``{probe: ProbeWeights}`` of the same fits (:func:`fitted_linear_probe`)
 
     Raises
     ------
@@ -270,10 +313,10 @@ def linear_probes(
         split: np.concatenate([pooled["visual"][split], pooled["thermal"][split]], axis=1)
         for split in splits
     }
-    result = {}
+    result, weights = {}, {}
     for probe in PROBES:
         data = {split: (pooled[probe][split], labels[split]) for split in splits}
-        result[probe] = fit_linear_probe(
+        result[probe], weights[probe] = fitted_linear_probe(
             data["train"],
             data["test"],
             classes,
@@ -284,7 +327,7 @@ def linear_probes(
         )
     result["features"] = features_note
     result["c_grid"] = [float(c) for c in c_grid]
-    return result
+    return result, weights
 
 
 def probe_of_stage(name: str) -> str:

@@ -3,7 +3,8 @@
 Three recipes, chosen by name:
 
 - ``kit`` (train.py's default, the recommended one): for a few hundred pairs. Globally average
-  pooled heads on standardised features, AdamW with weight decay, label smoothing, the best epoch by validation accuracy
+  pooled heads on standardised features that start as the run's linear probe (LP-FT) and keep
+  that start as a candidate for the best epoch, AdamW with weight decay, label smoothing, the best epoch by validation accuracy
   restored at the end of every fit (ties broken by the lower validation loss), early stopping,
   fine-tuning with a linear warm-up and a low learning rate whose first candidate is the trained
   head itself (so it never ends below the bottleneck head on the validation split), and fusion of
@@ -152,6 +153,11 @@ class Recipe:
     fuse_last_block : the fusion stage also trains each stream's trainable block and head jointly
         (``fuse_joint``)
     thesis_slips : reproduce A.14's slip (the infrared stream trains ~1 epoch)
+    init_from_probe : the bottleneck heads start as the run's linear probe of their stream
+        (:func:`deepfusenet.models.probe_head.init_head_from_probe`; linear probing, then
+        fine-tuning); in ``kit`` that start also competes as epoch 0 for the best epoch
+        (``bottleneck.initial_candidate``), so a restored head is never below the probe on val.
+        ``False``: Keras' random initialisation
     bottleneck, finetune, fuse : the fits of the stages; ``fuse`` fits the fusion head on frozen
         embeddings (``None`` when the recipe fuses jointly only, as A.14)
     fuse_joint : the joint fit of fusion head + trainable blocks (``None``: none)
@@ -170,6 +176,7 @@ class Recipe:
     fuse: FitRecipe | None
     fuse_joint: FitRecipe | None
     thesis_slips: bool = False
+    init_from_probe: bool = False
     sources: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -188,7 +195,7 @@ KIT = Recipe(
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=10, restore_best=True,
+        patience=10, restore_best=True, initial_candidate=True,
     ),
     finetune=FitRecipe(
         "adamw", 1e-5, epochs=12, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -202,6 +209,7 @@ KIT = Recipe(
         "adamw", 5e-6, epochs=4, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
         warmup_epochs=1, patience=3, restore_best=True, initial_candidate=True,
     ),
+    init_from_probe=True,
 )  # fmt: skip
 THESIS = Recipe(
     name="thesis",
@@ -255,6 +263,7 @@ class RecipeOptions:
     patience: int | None = None
     fuse_last_block: bool | None = None
     thesis_slips: bool = False
+    init_from_probe: bool | None = None
 
 
 def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
@@ -301,6 +310,14 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
     if options.fuse_last_block is not None:
         recipe = replace(recipe, fuse_last_block=options.fuse_last_block)
         sources["fuse_last_block"] = "--fuse-last-block"
+    if options.init_from_probe is not None:
+        # the probe start and its place among the best-epoch candidates come and go together
+        recipe = replace(
+            recipe,
+            init_from_probe=options.init_from_probe,
+            bottleneck=replace(recipe.bottleneck, initial_candidate=options.init_from_probe),
+        )
+        sources["init_from_probe"] = sources["bottleneck_initial_candidate"] = "--probe-init"
     fit_changes: dict[str, dict] = {
         fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint")
     }

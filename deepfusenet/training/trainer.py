@@ -94,6 +94,7 @@ from deepfusenet.models.fusion import (
     init_fusion_from_streams,
 )
 from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.models.probe_head import init_head_from_probe
 from deepfusenet.training.best_epoch import BestEpoch, best_record_path, restore_best
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
@@ -102,6 +103,7 @@ from deepfusenet.training.linear_probe import (
     PROBES,
     SAFE_CODES,
     SAFE_CODES_NOTE,
+    fitted_linear_probes,
     linear_probes,
     probe_text,
     stage_probe_text,
@@ -109,6 +111,12 @@ from deepfusenet.training.linear_probe import (
 )
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
 from deepfusenet.training.precision import resolve_precision
+from deepfusenet.training.probe_weights import (
+    PROBE_WEIGHTS_FILE,
+    ProbeWeights,
+    load_probe_weights,
+    save_probe_weights,
+)
 from deepfusenet.training.recipe import (
     FitRecipe,
     Recipe,
@@ -236,6 +244,8 @@ class TrainConfig:
     patience: int | None = None
     fuse_last_block: bool | None = None
     thesis_slips: bool = False
+    # --probe-init / --no-probe-init: the bottleneck heads start as the linear probe
+    probe_init: bool | None = None
 
 
 class RunError(ValueError):
@@ -411,6 +421,7 @@ class Training:
         self.data_registration = dataset_registration(config.data)
         self.cache_root = Path(config.cache_dir) if config.cache_dir else self.run.root / "cache"
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._probe_weights: dict[str, ProbeWeights] | None = None
         self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
         self.history = read_json(self.run.root / "history.json", {}) if config.resume else {}
         # run.json's segment_* facts, set once the segment stage has finished
@@ -445,6 +456,7 @@ class Training:
                     patience=config.patience,
                     fuse_last_block=config.fuse_last_block,
                     thesis_slips=config.thesis_slips,
+                    init_from_probe=config.probe_init,
                 ),
             )
         except ValueError as error:
@@ -833,15 +845,20 @@ class Training:
     def linear_probe(self) -> None:
         """The run's baseline (:mod:`deepfusenet.training.linear_probe`) -> ``metrics.json``.
 
-        Run before the stages, so that each stage's console line shows its probe beside it; the
-        random seeds are set again afterwards, so the stages start as they would without it.
+        Run before the stages, so that each stage's console line shows its probe beside it and
+        the bottleneck heads can start as it (``recipe.init_from_probe``); the random seeds are
+        set again afterwards, so the stages start as they would without it. The fitted
+        coefficients go to ``RUN/linear_probe.npz`` before ``metrics.json`` records the probe,
+        so a run whose metrics hold the probe also holds its coefficients.
         """
         started = time.perf_counter()
         features = {s: self.frozen_base_features(s, self.conv_base(s)) for s in STREAMS}
         labels = {split: self.labels(split) for split in self.split_names()}
-        probes = linear_probes(
+        probes, weights = fitted_linear_probes(
             features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
         )
+        save_probe_weights(self.run.root / PROBE_WEIGHTS_FILE, weights)
+        self._probe_weights = weights
         probes["weights"] = self.weights_label
         self.metrics["linear_probe"] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
@@ -1066,13 +1083,41 @@ class Training:
             self.log(f"  {probe_text(probes, probe, SAFE_CODES)}")
 
     def top_model(self, shape: tuple, stream: str, train_features: np.ndarray) -> keras.Model:
-        """A new bottleneck top model of the recipe's head (its norm set on ``train_features``)."""
+        """A new bottleneck top model of the recipe's head (its norm set on ``train_features``),
+        started as the stream's linear probe with ``recipe.init_from_probe``."""
         model = build_top_model(
             shape, len(self.classes), stream, self.recipe.head, self.recipe.feature_norm
         )
         if self.recipe.feature_norm:
             set_feature_norm(model, stream, train_features)
+        if self.recipe.init_from_probe:
+            probe = self.probe_weights()[stream]
+            init_head_from_probe(model, stream, probe.mean, probe.std, probe.coef, probe.intercept)
+            self.log(f"  bottleneck_{stream}: head started as the linear probe")
         return model
+
+    def probe_weights(self) -> dict[str, ProbeWeights]:
+        """The fitted probes' coefficients (``RUN/linear_probe.npz``, :meth:`linear_probe`)."""
+        if self._probe_weights is None:
+            try:
+                self._probe_weights = load_probe_weights(self.run.root / PROBE_WEIGHTS_FILE)
+            except ValueError as error:
+                raise RunError(str(error)) from None
+        return self._probe_weights
+
+    def probe_needed(self) -> bool:
+        """Whether :meth:`linear_probe` must run: not yet in metrics.json, or its coefficients
+        missing (a run from before they were kept) while a bottleneck head is to start from them."""
+        if not set(self.stages) & set(PATCH_STAGES):
+            return False
+        if "linear_probe" not in self.metrics:
+            return True
+        heads_to_train = (
+            self.recipe.init_from_probe
+            and "bottleneck" in self.stages
+            and not (self.config.resume and self.run.stage_done("bottleneck"))
+        )
+        return heads_to_train and not (self.run.root / PROBE_WEIGHTS_FILE).is_file()
 
     def scaling_key(self) -> dict:
         """Cache-key field of the recipe's input scaling (none for caffe: the keys it always had)."""
@@ -1370,7 +1415,7 @@ class Training:
             "fuse": self.fuse_stage,
             "segment": self.segment_stage,
         }
-        if set(self.stages) & set(PATCH_STAGES) and "linear_probe" not in self.metrics:
+        if self.probe_needed():
             self.log("linear probe: started")
             with strategy.scope():
                 self.linear_probe()
