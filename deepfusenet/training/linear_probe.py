@@ -139,22 +139,6 @@ def fit_linear_probe(
     c_grid: Sequence[float] = C_GRID,
     seed: int = 0,
 ) -> dict:
-    """The scores of :func:`fitted_linear_probe` (its ``result``)."""
-    return fitted_linear_probe(
-        train, test, classes, vegetation_classes, val=val, c_grid=c_grid, seed=seed
-    )[0]
-
-
-def fitted_linear_probe(
-    train: tuple[np.ndarray, np.ndarray],
-    test: tuple[np.ndarray, np.ndarray],
-    classes: Sequence[str],
-    vegetation_classes: Sequence[str],
-    *,
-    val: tuple[np.ndarray, np.ndarray] | None = None,
-    c_grid: Sequence[float] = C_GRID,
-    seed: int = 0,
-) -> tuple[dict, ProbeWeights]:
     """Logistic regression on ``(features, labels)`` of train, ``C`` chosen on val, scored on test.
 
     Parameters
@@ -168,13 +152,11 @@ def fitted_linear_probe(
 
     Returns
     -------
-    result : dict
+    dict
         ``accuracy``, ``vegetation_tpr``, ``vegetation_fpr`` (test), ``C`` (chosen),
         ``c_selection``, ``val_accuracy`` (of the chosen ``C``, None without val),
         ``val_accuracy_by_c``, ``converged``, ``n_features``, ``n_train``, ``confusion_matrix``
         (rows = true class, columns = predicted, ``classes`` order).
-    weights : :class:`~deepfusenet.training.probe_weights.ProbeWeights` of the chosen ``C``
-        (standardiser and coefficients; kept out of ``result``, which goes to metrics.json)
 
     Raises
     ------
@@ -225,7 +207,7 @@ def fitted_linear_probe(
     predicted = _probabilities(model, x_test, k).argmax(axis=1)
     confusion = confusion_matrix(y_test, predicted, k)
     metrics = metrics_from_confusion(confusion, list(classes), list(vegetation_classes))
-    result = {
+    return {
         "accuracy": metrics["accuracy"],
         "vegetation_tpr": metrics["vegetation_tpr"],
         "vegetation_fpr": metrics["vegetation_fpr"],
@@ -238,7 +220,34 @@ def fitted_linear_probe(
         "n_train": int(len(y_train)),
         "confusion_matrix": metrics["confusion_matrix"],
     }
-    return result, ProbeWeights.from_model(model, mean, std, k)
+
+
+def fit_probe_weights(
+    train: tuple[np.ndarray, np.ndarray], c: float, n_classes: int, seed: int = 0
+) -> ProbeWeights:
+    """The coefficients of the probe :func:`fit_linear_probe` chose: the same fit, refitted.
+
+    The fit is deterministic (the same features, labels, ``C`` and seed give the same
+    coefficients), so the scores of a probe (``metrics.json``) and its weights need not be
+    stored together.
+
+    Parameters
+    ----------
+    train : ``(features (N, D), labels (N,))`` of the training split, as given to
+        :func:`fit_linear_probe`
+    c : the ``C`` it chose (its result's ``C``)
+    n_classes : K, the classes of the run
+    seed : its ``seed``
+
+    Returns
+    -------
+    ProbeWeights : standardiser and K rows of coefficients, ``softmax(logits)`` = the probe's
+    probabilities
+    """
+    features, labels = _validated("train", *train)
+    mean, std = _standardiser(features)
+    model, _ = _fit((features - mean) / std, labels, float(c), seed)
+    return ProbeWeights.from_model(model, mean, std, n_classes)
 
 
 def linear_probes(
@@ -251,28 +260,6 @@ def linear_probes(
     seed: int = 0,
     features_note: str = FEATURES_NOTE,
 ) -> dict:
-    """The scores of :func:`fitted_linear_probes` (what ``metrics.json["linear_probe"]`` holds)."""
-    return fitted_linear_probes(
-        features,
-        labels,
-        classes,
-        vegetation_classes,
-        c_grid=c_grid,
-        seed=seed,
-        features_note=features_note,
-    )[0]
-
-
-def fitted_linear_probes(
-    features: Mapping[str, Mapping[str, np.ndarray]],
-    labels: Mapping[str, np.ndarray],
-    classes: Sequence[str],
-    vegetation_classes: Sequence[str],
-    *,
-    c_grid: Sequence[float] = C_GRID,
-    seed: int = 0,
-    features_note: str = FEATURES_NOTE,
-) -> tuple[dict, dict[str, ProbeWeights]]:
     """The ``visual``, ``thermal`` and ``concatenated`` probes of a two-stream run.
 
     Parameters
@@ -287,10 +274,9 @@ def fitted_linear_probes(
 
     Returns
     -------
-    result : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus
-        ``features`` (``features_note``) and ``c_grid``; what ``metrics.json["linear_probe"]``
-        (and its ``safe_codes``) holds
-    weights : ``{probe: ProbeWeights}`` of the same fits (:func:`fitted_linear_probe`)
+    dict : ``{probe: fit_linear_probe(...)}`` for the probes of :data:`PROBES`, plus ``features``
+    (``features_note``) and ``c_grid``; what ``metrics.json["linear_probe"]`` (and its
+    ``safe_codes``) holds.
 
     Raises
     ------
@@ -313,10 +299,10 @@ def fitted_linear_probes(
         split: np.concatenate([pooled["visual"][split], pooled["thermal"][split]], axis=1)
         for split in splits
     }
-    result, weights = {}, {}
+    result = {}
     for probe in PROBES:
         data = {split: (pooled[probe][split], labels[split]) for split in splits}
-        result[probe], weights[probe] = fitted_linear_probe(
+        result[probe] = fit_linear_probe(
             data["train"],
             data["test"],
             classes,
@@ -327,7 +313,7 @@ def fitted_linear_probes(
         )
     result["features"] = features_note
     result["c_grid"] = [float(c) for c in c_grid]
-    return result, weights
+    return result
 
 
 def probe_of_stage(name: str) -> str:

@@ -103,7 +103,8 @@ from deepfusenet.training.linear_probe import (
     PROBES,
     SAFE_CODES,
     SAFE_CODES_NOTE,
-    fitted_linear_probes,
+    fit_probe_weights,
+    global_average_pool,
     linear_probes,
     probe_text,
     stage_probe_text,
@@ -854,9 +855,18 @@ class Training:
         started = time.perf_counter()
         features = {s: self.frozen_base_features(s, self.conv_base(s)) for s in STREAMS}
         labels = {split: self.labels(split) for split in self.split_names()}
-        probes, weights = fitted_linear_probes(
+        probes = linear_probes(
             features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
         )
+        weights = {
+            stream: fit_probe_weights(
+                (global_average_pool(features[stream]["train"]), labels["train"]),
+                probes[stream]["C"],
+                len(self.classes),
+                seed=self.config.seed,
+            )
+            for stream in STREAMS
+        }
         save_probe_weights(self.run.root / PROBE_WEIGHTS_FILE, weights)
         self._probe_weights = weights
         probes["weights"] = self.weights_label

@@ -7,7 +7,11 @@ import pytest
 
 from deepfusenet.models.bottleneck import Head, build_top_model, set_feature_norm
 from deepfusenet.models.probe_head import init_head_from_probe
-from deepfusenet.training.linear_probe import fitted_linear_probe, global_average_pool
+from deepfusenet.training.linear_probe import (
+    fit_linear_probe,
+    fit_probe_weights,
+    global_average_pool,
+)
 
 #: the CWFID features at 64 px: (2, 2, 512) per pair from VGG16's block5_pool
 SHAPE = (2, 2, 512)
@@ -35,10 +39,11 @@ def probe_model(n_classes: int):
     train, labels = features(n_classes, 90, seed=n_classes)
     test, test_labels = features(n_classes, 40, seed=10 + n_classes)
     classes = [f"c{i}" for i in range(n_classes)]
-    result, weights = fitted_linear_probe(
+    result = fit_linear_probe(
         (global_average_pool(train), labels), (global_average_pool(test), test_labels), classes,
         classes[1:], val=(global_average_pool(test), test_labels),
     )  # fmt: skip
+    weights = fit_probe_weights((global_average_pool(train), labels), result["C"], n_classes)
     pooled = (global_average_pool(train) - weights.mean) / weights.std
     sklearn = LogisticRegression(C=result["C"], max_iter=2000, random_state=0).fit(pooled, labels)
     return train, test, weights, sklearn

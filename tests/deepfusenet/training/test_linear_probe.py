@@ -12,6 +12,7 @@ from deepfusenet.training.linear_probe import (
     SAFE_CODES,
     SAFE_CODES_NOTE,
     fit_linear_probe,
+    fit_probe_weights,
     global_average_pool,
     linear_probes,
     probe_of_stage,
@@ -69,6 +70,21 @@ def test_c_is_chosen_on_validation_not_test():
         (x, noisy), (test[0], (test[1] + 1) % 3), CLASSES, VEGETATION, val=val
     )
     assert flipped["C"] == chosen["C"] and flipped["accuracy"] < chosen["accuracy"]
+
+
+def test_the_refitted_weights_are_the_chosen_probe():
+    """fit_probe_weights at the chosen C gives the probe's own test predictions."""
+    (train, y_train), (val, y_val), (test, y_test) = (
+        clusters(20, 8, spread, seed) for spread, seed in ((6.0, 0), (6.0, 1), (6.0, 2))
+    )
+    result = fit_linear_probe((train, y_train), (test, y_test), CLASSES, VEGETATION,
+                              val=(val, y_val))  # fmt: skip
+    weights = fit_probe_weights((train, y_train), result["C"], len(CLASSES))
+    predicted = weights.probabilities(test).argmax(axis=1)
+    confusion = np.zeros((3, 3), int)
+    np.add.at(confusion, (y_test, predicted), 1)
+    assert confusion.tolist() == result["confusion_matrix"]
+    assert 0.4 < result["accuracy"] < 1.0  # overlapping clusters: a real choice of C
 
 
 def test_without_validation_the_fixed_c_is_said():
