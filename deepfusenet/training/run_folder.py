@@ -4,7 +4,9 @@ Contract (shared with export.py and the comparison): ``run.json``, ``args.json``
 ``metrics.json``, ``history.json``, the models ``deepfusenet.keras``, ``finetune_visual.keras``,
 ``finetune_thermal.keras``, ``safe_cnn.keras``, ``bottleneck_{visual,thermal}.keras``, plus
 ``autoencoder_{visual,thermal}.keras``, ``plots/*.png``, ``checkpoints/`` (per-epoch resume
-state) and ``state.json`` (which stages are finished). Every file is written atomically.
+state), ``state.json`` (which stages are finished) and ``linear_probe.npz`` (the fitted linear
+probes' coefficients, :mod:`deepfusenet.training.probe_weights`). Every file is written
+atomically.
 """
 
 from __future__ import annotations
