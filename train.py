@@ -158,8 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--probe-init",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="the bottleneck heads start as the run's linear probe, and that start competes as "
-        "epoch 0 for the best epoch (default: the recipe's; on in kit)",
+        help="the bottleneck heads (and SAFE-CNN) start as the run's linear probe of their own "
+        "features, and that start competes as epoch 0 for the best epoch (default: the "
+        "recipe's; on in kit)",
     )
     training.add_argument(
         "--stages",

@@ -31,8 +31,11 @@ import keras
 import numpy as np
 from keras import layers
 
+from deepfusenet.models.bottleneck import HEAD_UNITS
 from deepfusenet.models.frozen_norm import set_standardisation
+from deepfusenet.models.logit_carry import carry_logits
 from deepfusenet.models.model_io import saved_layer
+from deepfusenet.models.probe_head import check_probe_shapes, probe_through_norm
 from deepfusenet.models.sparsity import KLSparsity, validate_sparsity
 
 DEFAULT_CODE_INPUT_SIZE = 64
@@ -45,6 +48,9 @@ TARGET_SUFFIX = "_target"
 CODE_SUFFIX = "_code"
 #: The frozen standardisation of SAFE-CNN's concatenated codes.
 CODE_NORM = "safe_code_norm"
+#: The globally average-pooled codes of SAFE-CNN's probe skip, and the layer it feeds.
+CODE_POOL = "safe_codes_pool"
+SAFE_FC1 = "safe_fc1"
 #: Its epsilon: sparse codes vary little (variances ~1e-3 at initialisation), which Keras'
 #: default 1e-3 would damp to half
 CODE_NORM_EPSILON = 1e-5
@@ -180,6 +186,7 @@ def build_safe_cnn(
     thermal_encoder: keras.Model,
     n_classes: int,
     code_norm: bool = False,
+    probe_skip: bool = False,
 ) -> keras.Model:
     """SAFE-CNN: frozen encoders -> concatenated codes -> 2 x (Conv2D+ReLU+MaxPool) -> softmax.
 
@@ -190,6 +197,11 @@ def build_safe_cnn(
     code_norm : a frozen per-channel standardisation ``safe_code_norm`` of the concatenated codes
         (set it with :func:`set_code_norm`): sparse codes are small (a mean near rho), so without
         it the first convolution sees inputs far from the scale its initialisation assumes
+    probe_skip : the CNN's flattened output and the globally average-pooled (standardised)
+        codes ``safe_codes_pool`` go side by side into ``safe_fc1`` (Dense 256 relu) before the
+        softmax, so that SAFE-CNN can start as the linear probe of its own codes
+        (:func:`init_safe_cnn_from_probe`); without it the flattened CNN output goes straight
+        to the softmax
 
     Returns
     -------
@@ -222,6 +234,10 @@ def build_safe_cnn(
     x = layers.Conv2D(64, 3, padding="same", activation="relu", name="safe_conv2")(x)
     x = layers.MaxPooling2D(2, name="safe_pool2")(x)
     x = layers.Flatten(name="safe_flatten")(x)
+    if probe_skip:
+        pooled = layers.GlobalAveragePooling2D(name=CODE_POOL)(codes)
+        x = layers.Concatenate(name="safe_features")([x, pooled])
+        x = layers.Dense(HEAD_UNITS, activation="relu", name=SAFE_FC1)(x)
     x = layers.Dropout(0.5, name="safe_dropout")(x)
     outputs = layers.Dense(n_classes, activation="softmax", name="predictions", dtype="float32")(x)
     return keras.Model({"visual": visual, "thermal": thermal}, outputs, name="safe_cnn")
@@ -242,3 +258,36 @@ def set_code_norm(safe_cnn: keras.Model, codes: np.ndarray) -> None:
     codes : (N, H, W, 2F) training codes (:func:`safe_codes`)
     """
     set_standardisation(saved_layer(safe_cnn, CODE_NORM), codes)
+
+
+def init_safe_cnn_from_probe(
+    safe_cnn: keras.Model,
+    mean: np.ndarray,
+    std: np.ndarray,
+    coef: np.ndarray,
+    intercept: np.ndarray,
+) -> None:
+    """Start SAFE-CNN (``probe_skip=True``, its ``code_norm`` set) as the codes' linear probe.
+
+    The probe (logistic regression on the globally average-pooled codes, standardised on the
+    training split) is folded through ``safe_code_norm`` onto the ``safe_codes_pool`` rows of
+    ``safe_fc1`` and carried through its relu signed (2K units,
+    :func:`~deepfusenet.models.logit_carry.carry_logits`); the convolutional path's units start
+    with zero weight into the softmax. SAFE-CNN's softmax is then the probe's ``predict_proba``.
+
+    Parameters
+    ----------
+    safe_cnn : :func:`build_safe_cnn` with ``probe_skip=True``
+    mean, std, coef, intercept : the probe of the concatenated codes ((C,), (C,), (K, C), (K,),
+        C = 2F channels in the visual-then-thermal order of ``safe_codes``)
+    """
+    fc1, predictions = saved_layer(safe_cnn, SAFE_FC1), saved_layer(safe_cnn, "predictions")
+    mean, std, coef, intercept = check_probe_shapes(
+        mean, std, coef, intercept, predictions.kernel.shape[1]
+    )
+    names = {layer.name for layer in safe_cnn.layers}
+    norm = saved_layer(safe_cnn, CODE_NORM) if CODE_NORM in names else None
+    kernel, bias = probe_through_norm(norm, mean, std, coef, intercept)
+    inputs = fc1.kernel.shape[0]
+    rows = slice(inputs - len(mean), inputs)  # the pooled codes follow the flattened CNN output
+    carry_logits(fc1, predictions, [(rows, kernel, bias)], offset=None)

@@ -29,6 +29,67 @@ from deepfusenet.models.bottleneck import Head
 from deepfusenet.models.logit_carry import carry_logits
 
 
+def probe_through_norm(
+    norm: keras.layers.Layer | None,
+    mean: np.ndarray,
+    std: np.ndarray,
+    coef: np.ndarray,
+    intercept: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The probe as a linear map of ``pool(norm(f))``, the pooled output of a frozen norm.
+
+    Parameters
+    ----------
+    norm : the frozen BatchNormalization in front of the pooling (per-pixel statistics), or
+        ``None`` (the pooled features themselves)
+    mean, std : (C,) the probe's standardiser of the pooled features
+    coef, intercept : (K, C) and (K,) the probe's logits on the standardised pooled features
+
+    Returns
+    -------
+    kernel : (C, K) float64
+    bias : (K,) float64; ``pool(norm(f)) @ kernel + bias`` = the probe's logits
+    """
+    channels = len(mean)
+    scale, shift, centre = np.ones(channels), np.zeros(channels), np.zeros(channels)
+    if norm is not None:
+        gamma, beta, moving_mean, moving_variance = (
+            np.asarray(w, float) for w in norm.get_weights()
+        )
+        scale = gamma / np.sqrt(moving_variance + norm.epsilon)
+        shift, centre = beta, moving_mean
+    weights = coef / std  # (K, C): logits per unit of pooled feature
+    kernel = (weights / scale).T  # (C, K)
+    bias = intercept + weights @ (centre - mean - shift / scale)
+    return kernel, bias
+
+
+def check_probe_shapes(
+    mean: np.ndarray, std: np.ndarray, coef: np.ndarray, intercept: np.ndarray, n_classes: int
+) -> tuple[np.ndarray, ...]:
+    """``mean, std, coef, intercept`` as float arrays of shapes (C,), (C,), (K, C), (K,).
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not fit each other or ``n_classes`` (the message gives them).
+    """
+    mean, std = np.asarray(mean, float), np.asarray(std, float)
+    coef, intercept = np.asarray(coef, float), np.asarray(intercept, float)
+    channels = len(mean)
+    if (
+        std.shape != (channels,)
+        or coef.shape != (n_classes, channels)
+        or intercept.shape != (n_classes,)
+    ):
+        raise ValueError(
+            f"probe of mean {mean.shape}, std {std.shape}, coef {coef.shape}, intercept "
+            f"{intercept.shape} does not fit {n_classes} classes; expected (C,), (C,), (K, C), "
+            "(K,)"
+        )
+    return mean, std, coef, intercept
+
+
 def probe_as_head_map(
     head: Head, mean: np.ndarray, std: np.ndarray, coef: np.ndarray, intercept: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -52,31 +113,15 @@ def probe_as_head_map(
     ValueError
         Shapes that do not fit each other or the head.
     """
-    mean, std = np.asarray(mean, float), np.asarray(std, float)
-    coef, intercept = np.asarray(coef, float), np.asarray(intercept, float)
     inputs, n_classes = head.fc1.kernel.shape[0], head.predictions.kernel.shape[1]
+    mean, std, coef, intercept = check_probe_shapes(mean, std, coef, intercept, n_classes)
     channels = len(mean)
-    if (
-        std.shape != (channels,)
-        or coef.shape != (n_classes, channels)
-        or intercept.shape != (n_classes,)
-        or inputs % channels
-    ):
+    if inputs % channels:
         raise ValueError(
-            f"probe of mean {mean.shape}, std {std.shape}, coef {coef.shape}, intercept "
-            f"{intercept.shape} does not fit the head {head.fc1.name} ({inputs} inputs, "
-            f"{n_classes} classes); expected (C,), (C,), (K, C), (K,) with C dividing {inputs}"
+            f"a probe of {channels} features does not fit the head {head.fc1.name} ({inputs} "
+            f"inputs): expected C dividing {inputs}"
         )
-    scale, shift, centre = np.ones(channels), np.zeros(channels), np.zeros(channels)
-    if head.norm is not None:
-        gamma, beta, moving_mean, moving_variance = (
-            np.asarray(w, float) for w in head.norm.get_weights()
-        )
-        scale = gamma / np.sqrt(moving_variance + head.norm.epsilon)
-        shift, centre = beta, moving_mean
-    weights = coef / std  # (K, C): logits per unit of pooled feature
-    kernel = (weights / scale).T  # (C, K)
-    bias = intercept + weights @ (centre - mean - shift / scale)
+    kernel, bias = probe_through_norm(head.norm, mean, std, coef, intercept)
     positions = inputs // channels
     if head.pooling == "flatten":  # Flatten order (H, W, C): channel fastest
         kernel = np.tile(kernel / positions, (positions, 1))

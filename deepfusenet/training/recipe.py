@@ -155,9 +155,12 @@ class Recipe:
     thesis_slips : reproduce A.14's slip (the infrared stream trains ~1 epoch)
     init_from_probe : the bottleneck heads start as the run's linear probe of their stream
         (:func:`deepfusenet.models.probe_head.init_head_from_probe`; linear probing, then
-        fine-tuning); in ``kit`` that start also competes as epoch 0 for the best epoch
-        (``bottleneck.initial_candidate``), so a restored head is never below the probe on val.
-        ``False``: Keras' random initialisation
+        fine-tuning), and SAFE-CNN, given a pooled skip of its codes, as the probe of its
+        concatenated codes (:func:`deepfusenet.models.autoencoder.init_safe_cnn_from_probe`); in
+        ``kit`` that start also competes as epoch 0 for the best epoch
+        (``bottleneck.initial_candidate``, ``safe_cnn.initial_candidate``), so a restored head
+        or SAFE-CNN is never below its probe on val. ``False``: Keras' random initialisation
+        (and SAFE-CNN without the skip)
     bottleneck, finetune, fuse : the fits of the stages; ``fuse`` fits the fusion head on frozen
         embeddings (``None`` when the recipe fuses jointly only, as A.14)
     fuse_joint : the joint fit of fusion head + trainable blocks (``None``: none)
@@ -215,7 +218,7 @@ KIT = Recipe(
     ),
     safe_cnn=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=10, restore_best=True,
+        patience=10, restore_best=True, initial_candidate=True,
     ),
     init_from_probe=True,
 )  # fmt: skip
@@ -328,8 +331,10 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
             recipe,
             init_from_probe=options.init_from_probe,
             bottleneck=replace(recipe.bottleneck, initial_candidate=options.init_from_probe),
+            safe_cnn=replace(recipe.safe_cnn, initial_candidate=options.init_from_probe),
         )
         sources["init_from_probe"] = sources["bottleneck_initial_candidate"] = "--probe-init"
+        sources["safe_cnn_initial_candidate"] = "--probe-init"
     fit_changes: dict[str, dict] = {
         fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint", "safe_cnn")
     }

@@ -53,6 +53,7 @@ from deepfusenet.models.autoencoder import (
     build_safe_cnn,
     compile_autoencoder,
     encoder_from_autoencoder,
+    init_safe_cnn_from_probe,
     reconstruction_target,
     safe_codes,
     set_code_norm,
@@ -1035,7 +1036,7 @@ class Training:
                 f", mean code activation {self.metrics[name]['mean_code_activation']:.3f}"
             )
             encoders[stream] = encoder
-        self.safe_codes_probe(encoders)
+        code_probe = self.safe_codes_probe(encoders)
 
         def inputs(split):
             visual, thermal, _ = self.arrays(split)
@@ -1046,10 +1047,19 @@ class Training:
 
         def build_safe():
             model = build_safe_cnn(
-                encoders["visual"], encoders["thermal"], len(self.classes), code_norm=code_norm
+                encoders["visual"],
+                encoders["thermal"],
+                len(self.classes),
+                code_norm=code_norm,
+                probe_skip=recipe.init_from_probe,
             )
             if code_norm:
                 set_code_norm(model, safe_codes(model, inputs("train"), self.batch_size))
+            if recipe.init_from_probe:
+                init_safe_cnn_from_probe(
+                    model, code_probe.mean, code_probe.std, code_probe.coef, code_probe.intercept
+                )
+                self.log("  safe_cnn: started as the linear probe of its codes (concatenated)")
             return model
 
         safe_cnn, history, facts = self.fit_recipe(
@@ -1065,12 +1075,14 @@ class Training:
         self.record("safe_cnn", probabilities, self.labels("test"), history)
         self.note_fit("safe_cnn", facts)
 
-    def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> None:
+    def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> ProbeWeights:
         """SAFE-CNN's own baseline: the linear probes of the frozen encoders' pooled codes.
 
         Stored in ``metrics.json["linear_probe"]["safe_codes"]`` before SAFE-CNN trains, so that
         its console line shows them; recomputed from the encoders on a resumed stage (the same
-        weights give the same codes), its time in ``timing.json`` only.
+        weights give the same codes, and the fit is deterministic), its time in ``timing.json``
+        only. Returns the coefficients of the ``concatenated`` probe (SAFE-CNN's start with
+        ``recipe.init_from_probe``).
         """
         started = time.perf_counter()
         codes = {
@@ -1096,10 +1108,20 @@ class Training:
         probes["weights"] = self.weights_label
         self.metrics.setdefault("linear_probe", {})[SAFE_CODES] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
+        pooled = np.concatenate(
+            [global_average_pool(codes[stream]["train"]) for stream in STREAMS], axis=1
+        )
+        weights = fit_probe_weights(
+            (pooled, labels["train"]),
+            probes["concatenated"]["C"],
+            len(self.classes),
+            seed=self.config.seed,
+        )
         seconds = time.perf_counter() - started
         self.run.update_json("timing.json", {f"linear_probe_{SAFE_CODES}": seconds})
         for probe in PROBES:
             self.log(f"  {probe_text(probes, probe, SAFE_CODES)}")
+        return weights
 
     def top_model(self, shape: tuple, stream: str, train_features: np.ndarray) -> keras.Model:
         """A new bottleneck top model of the recipe's head (its norm set on ``train_features``),

@@ -12,6 +12,7 @@ from deepfusenet.models.autoencoder import (
     build_safe_cnn,
     compile_autoencoder,
     encoder_from_autoencoder,
+    init_safe_cnn_from_probe,
     reconstruction_cost,
     reconstruction_target,
     safe_codes,
@@ -143,3 +144,32 @@ def test_safe_cnn_code_norm_standardises_the_training_codes():
     # the untrained codes vary little (variances ~1e-4), yet come out near unit variance
     assert raw.var(axis=0).max() < 2e-3 and flat.var(axis=0).min() > 0.85
     assert "safe_code_norm" not in {w.path.split("/")[0] for w in model.trainable_weights}
+
+
+def test_safe_cnn_started_from_the_probe_of_its_codes_gives_the_probes_probabilities():
+    """The folded probe through code_norm and safe_fc1's relu: SAFE-CNN = predict_proba."""
+    from sklearn.linear_model import LogisticRegression
+
+    keras.utils.set_random_seed(3)
+    encoders = [
+        encoder_from_autoencoder(build_autoencoder(32, s, code_input_size=16), s)
+        for s in ("visual", "thermal")
+    ]
+    model = build_safe_cnn(*encoders, n_classes=3, code_norm=True, probe_skip=True)
+    rng = np.random.default_rng(4)
+    inputs = {
+        s: rng.uniform(0, 255, (30, 32, 32, 3)).astype(np.float32) for s in ("visual", "thermal")
+    }
+    labels = np.arange(30) % 3
+    codes = safe_codes(model, inputs, batch_size=10)
+    set_code_norm(model, codes)
+    pooled = codes.mean(axis=(1, 2)).astype(np.float64)
+    mean, std = pooled.mean(axis=0), pooled.std(axis=0)
+    probe = LogisticRegression(C=10.0, max_iter=2000).fit((pooled - mean) / std, labels)
+    init_safe_cnn_from_probe(model, mean, std, probe.coef_, probe.intercept_)
+    expected = probe.predict_proba((pooled - mean) / std)
+    got = model.predict(inputs, verbose=0)
+    np.testing.assert_allclose(got, expected, atol=1e-4)
+    assert expected.max(axis=1).mean() > 0.5  # a probe that decides, not a flat 1/3
+    with pytest.raises(ValueError, match="does not fit 3 classes"):
+        init_safe_cnn_from_probe(model, mean, std, probe.coef_[:2], probe.intercept_[:2])

@@ -136,14 +136,18 @@ def test_bad_recipe_options_are_refused_by_name(name, options, message):
 
 def test_only_the_kit_starts_its_heads_as_the_probe_and_keeps_that_start_as_a_candidate():
     assert KIT.init_from_probe and KIT.bottleneck.initial_candidate and KIT.bottleneck.restore_best
+    assert KIT.safe_cnn.initial_candidate and KIT.safe_cnn.restore_best
     for recipe in (THESIS, LEGACY):
         assert not (recipe.init_from_probe or recipe.bottleneck.initial_candidate)
+        assert not recipe.safe_cnn.initial_candidate
     assert resolve_recipe("kit").to_dict()["init_from_probe"] is True
     # --no-probe-init: random heads, and no epoch-0 candidate of a random head
     off = resolve_recipe("kit", RecipeOptions(init_from_probe=False))
     assert not (off.init_from_probe or off.bottleneck.initial_candidate)
+    assert not off.safe_cnn.initial_candidate
     assert off.finetune.initial_candidate  # the other fits keep theirs
     assert off.sources == {"init_from_probe": "--probe-init",
-                           "bottleneck_initial_candidate": "--probe-init"}  # fmt: skip
+                           "bottleneck_initial_candidate": "--probe-init",
+                           "safe_cnn_initial_candidate": "--probe-init"}  # fmt: skip
     on = resolve_recipe("legacy", RecipeOptions(init_from_probe=True))
     assert on.init_from_probe and on.bottleneck.initial_candidate
