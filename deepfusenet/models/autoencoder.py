@@ -13,10 +13,12 @@ the squared error *summed* over the C x C x 3 outputs of an example, averaged ov
 classes differ in colour, temperature and texture statistics, not in fine detail, and it keeps
 the SAFE stage cheap).
 
-The autoencoder computes in float32 whatever the global precision policy: under bfloat16 the codes
-collapse (measured on CWFID: mean code activation 0.0004 against 0.10 in float32, the sparsity
-target 0.05 missed by two orders of magnitude), and the model is small enough that bf16 saves
-nothing worth that.
+The autoencoder and SAFE-CNN compute in float32 whatever the global precision policy: under
+bfloat16 the codes collapse (measured on CWFID: mean code activation 0.0004 against 0.10 in
+float32, the sparsity target 0.05 missed by two orders of magnitude), and SAFE-CNN's
+standardisation of codes of ~0.1 that vary by ~0.01 would keep only a few bits of them (8
+significant bits in all): its start as the probe of its codes came out one test pair in 16 away
+from the probe on the sample. Both models are small enough that bf16 saves nothing worth that.
 
 SAFE-CNN feeds the two frozen encoders' code maps, concatenated along channels (and, with
 ``code_norm``, standardised per channel by a frozen BatchNormalization set to the training codes'
@@ -54,8 +56,8 @@ SAFE_FC1 = "safe_fc1"
 #: Its epsilon: sparse codes vary little (variances ~1e-3 at initialisation), which Keras'
 #: default 1e-3 would damp to half
 CODE_NORM_EPSILON = 1e-5
-#: The autoencoders' compute dtype (see the module docstring for why not bf16).
-AUTOENCODER_DTYPE = "float32"
+#: The autoencoders' and SAFE-CNN's compute dtype (see the module docstring for why not bf16).
+AUTOENCODER_DTYPE = SAFE_DTYPE = "float32"
 
 
 def _stream_of(autoencoder: keras.Model) -> str:
@@ -222,24 +224,28 @@ def build_safe_cnn(
     shape = visual_encoder.input.shape[1:]
     visual = keras.Input(shape=shape, name="visual")
     thermal = keras.Input(shape=shape, name="thermal")
-    codes = layers.Concatenate(name="safe_codes")(
+    codes = layers.Concatenate(name="safe_codes", dtype=SAFE_DTYPE)(
         [visual_encoder(visual), thermal_encoder(thermal)]
     )
     if code_norm:
         codes = layers.BatchNormalization(
-            epsilon=CODE_NORM_EPSILON, name=CODE_NORM, trainable=False
+            epsilon=CODE_NORM_EPSILON, name=CODE_NORM, trainable=False, dtype=SAFE_DTYPE
         )(codes)
-    x = layers.Conv2D(32, 3, padding="same", activation="relu", name="safe_conv1")(codes)
-    x = layers.MaxPooling2D(2, name="safe_pool1")(x)
-    x = layers.Conv2D(64, 3, padding="same", activation="relu", name="safe_conv2")(x)
-    x = layers.MaxPooling2D(2, name="safe_pool2")(x)
-    x = layers.Flatten(name="safe_flatten")(x)
+    x = layers.Conv2D(
+        32, 3, padding="same", activation="relu", name="safe_conv1", dtype=SAFE_DTYPE
+    )(codes)
+    x = layers.MaxPooling2D(2, name="safe_pool1", dtype=SAFE_DTYPE)(x)
+    x = layers.Conv2D(
+        64, 3, padding="same", activation="relu", name="safe_conv2", dtype=SAFE_DTYPE
+    )(x)
+    x = layers.MaxPooling2D(2, name="safe_pool2", dtype=SAFE_DTYPE)(x)
+    x = layers.Flatten(name="safe_flatten", dtype=SAFE_DTYPE)(x)
     if probe_skip:
-        pooled = layers.GlobalAveragePooling2D(name=CODE_POOL)(codes)
-        x = layers.Concatenate(name="safe_features")([x, pooled])
-        x = layers.Dense(HEAD_UNITS, activation="relu", name=SAFE_FC1)(x)
-    x = layers.Dropout(0.5, name="safe_dropout")(x)
-    outputs = layers.Dense(n_classes, activation="softmax", name="predictions", dtype="float32")(x)
+        pooled = layers.GlobalAveragePooling2D(name=CODE_POOL, dtype=SAFE_DTYPE)(codes)
+        x = layers.Concatenate(name="safe_features", dtype=SAFE_DTYPE)([x, pooled])
+        x = layers.Dense(HEAD_UNITS, activation="relu", name=SAFE_FC1, dtype=SAFE_DTYPE)(x)
+    x = layers.Dropout(0.5, name="safe_dropout", dtype=SAFE_DTYPE)(x)
+    outputs = layers.Dense(n_classes, activation="softmax", name="predictions", dtype=SAFE_DTYPE)(x)
     return keras.Model({"visual": visual, "thermal": thermal}, outputs, name="safe_cnn")
 
 

@@ -94,16 +94,21 @@ def test_reconstruction_cost_is_half_the_summed_squared_error_per_example():
     np.testing.assert_allclose(cost, expected, rtol=1e-5)
 
 
-def test_autoencoder_computes_in_float32_under_a_bfloat16_policy():
-    """bf16 switches the sparse code off (module docstring), so the autoencoder stays float32."""
+def test_autoencoder_and_safe_cnn_compute_in_float32_under_a_bfloat16_policy():
+    """bf16 switches the sparse code off (module docstring), so SAFE stays float32."""
     previous = keras.config.dtype_policy()
     keras.config.set_dtype_policy("mixed_bfloat16")
     try:
-        model = build_autoencoder(32, "visual", code_input_size=16)
+        autoencoders = [build_autoencoder(32, s, code_input_size=16) for s in ("visual", "thermal")]
+        encoders = [encoder_from_autoencoder(a, a.name.split("_")[1]) for a in autoencoders]
+        safe = build_safe_cnn(*encoders, n_classes=3, code_norm=True, probe_skip=True)
     finally:
         keras.config.set_dtype_policy(previous)
-    compute = {layer.name: layer.compute_dtype for layer in model.layers[1:]}
-    assert set(compute.values()) == {"float32"}, compute
+    assert keras.config.dtype_policy().name == previous.name
+    for model in (autoencoders[0], safe):  # the encoders' layers are the autoencoder's
+        layers = [layer for layer in model.layers[2:] if not isinstance(layer, keras.Model)]
+        compute = {layer.name: layer.compute_dtype for layer in layers}
+        assert len(compute) >= 6 and set(compute.values()) == {"float32"}, compute
 
 
 def test_safe_cnn_inputs_and_frozen_encoders():
