@@ -40,8 +40,7 @@ def test_the_restored_kit_head_is_never_below_its_probe_on_val(tiny_sample, tmp_
         # the probe's start competed as epoch 0, so the restored epoch scores at least as well
         assert fit["best_val_accuracy"] >= probes[stream]["val_accuracy"] - 1e-6
     # the coefficients are kept beside metrics.json, not in it
-    assert set(load_probe_weights(tmp_path / "run" / PROBE_WEIGHTS_FILE)) == {
-        "visual", "thermal", "concatenated"}  # fmt: skip
+    assert set(load_probe_weights(tmp_path / "run" / PROBE_WEIGHTS_FILE)) == {"visual", "thermal"}
     assert not {"coef", "intercept", "mean", "std"} & set(probes["thermal"])
 
 
