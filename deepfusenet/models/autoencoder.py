@@ -296,4 +296,4 @@ def init_safe_cnn_from_probe(
     kernel, bias = probe_through_norm(norm, mean, std, coef, intercept)
     inputs = fc1.kernel.shape[0]
     rows = slice(inputs - len(mean), inputs)  # the pooled codes follow the flattened CNN output
-    carry_logits(fc1, predictions, [(rows, kernel, bias)], offset=None)
+    carry_logits(fc1, predictions, [(rows, kernel, bias)])

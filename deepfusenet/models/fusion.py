@@ -30,7 +30,7 @@ import keras
 from keras import layers
 
 from deepfusenet.models.bottleneck import HEAD_DROPOUT, HEAD_UNITS, Head, compile_classifier
-from deepfusenet.models.logit_carry import LOGIT_OFFSET, carry_logits
+from deepfusenet.models.logit_carry import carry_logits
 from deepfusenet.models.model_io import saved_layer
 
 #: Layer names of the fusion head, reused as they are in the merged ``deepfusenet`` model.
@@ -225,30 +225,29 @@ def copy_joint_weights(
 def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, keras.Model]):
     """Start a ``features`` fusion head as the product of the two streams' softmax outputs.
 
-    The first K units of ``fusion_fc1`` compute the visual stream's logits plus
-    :data:`LOGIT_OFFSET` (its ``<stream>_predictions`` kernel applied to its embedding), the next
-    K the thermal stream's; ``predictions`` adds the two per class, so the head starts out as
-    ``softmax(z_visual + z_thermal)`` (the offsets cancel in the softmax) and training moves on
-    from the streams' own decision instead of from random weights. The other units keep their
-    random initialisation with zero weight into ``predictions``, free to learn
-    (:func:`deepfusenet.models.logit_carry.carry_logits`).
+    The first 2K units of ``fusion_fc1`` carry the visual stream's logits (its
+    ``<stream>_predictions`` kernel applied to its embedding) signed through the relu, the next
+    2K the thermal stream's (:func:`deepfusenet.models.logit_carry.carry_logits`); ``predictions``
+    adds them per class, so the head starts out as ``softmax(z_visual + z_thermal)`` and training
+    moves on from the streams' own decision instead of from random weights. The other units keep
+    their random initialisation with zero weight into ``predictions``, free to learn.
 
     Parameters
     ----------
-    fusion_head : :func:`build_fusion_head` with ``fusion_fc1`` of at least 2K units
+    fusion_head : :func:`build_fusion_head` with ``fusion_fc1`` of at least 4K units
     stream_models : ``{stream: fine-tuned stream model}`` (their heads give the logits)
 
     Raises
     ------
     ValueError
-        A ``probabilities`` head, or ``fusion_fc1`` narrower than 2K units.
+        A ``probabilities`` head, or ``fusion_fc1`` narrower than 4K units.
     """
     fc1, predictions = saved_layer(fusion_head, FUSION_FC1), saved_layer(fusion_head, PREDICTIONS)
     inputs, units = fc1.kernel.shape
     n_classes = predictions.kernel.shape[1]
-    if fusion_level(fusion_head) != "features" or units < 2 * n_classes:
+    if fusion_level(fusion_head) != "features" or units < 4 * n_classes:
         raise ValueError(
-            f"init_fusion_from_streams needs a features fusion head with >= {2 * n_classes} "
+            f"init_fusion_from_streams needs a features fusion head with >= {4 * n_classes} "
             f"fusion_fc1 units; got {fusion_level(fusion_head)} with {units}"
         )
     width = inputs // 2
@@ -259,7 +258,7 @@ def init_fusion_from_streams(fusion_head: keras.Model, stream_models: dict[str, 
         )
         for index, stream in enumerate(("visual", "thermal"))
     ]
-    carry_logits(fc1, predictions, sources, LOGIT_OFFSET)
+    carry_logits(fc1, predictions, sources)
 
 
 def compile_fusion_head(model: keras.Model, learning_rate: float = 1e-3) -> keras.Model:

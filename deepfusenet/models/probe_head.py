@@ -141,7 +141,7 @@ def init_head_from_probe(
     """Start the head of ``stream`` in ``model`` as the linear probe (see module docstring).
 
     The probe's K logits go through ``fc1``'s relu signed (``relu(z)`` and ``relu(-z)``, 2K units,
-    :func:`~deepfusenet.models.logit_carry.carry_logits` with ``offset=None``): exact for every
+    :func:`~deepfusenet.models.logit_carry.carry_logits`): exact for every
     input, and a unit dropped by the head's Dropout moves its logit by ``z``, not by an offset
     (measured on the CWFID thermal features, bf16: a training loss under dropout of 0.59 against
     7.9 with an offset twice the most negative logit and 75 with the fusion head's offset 100).
@@ -155,4 +155,4 @@ def init_head_from_probe(
     """
     head = Head.of(model, stream)
     kernel, bias = probe_as_head_map(head, mean, std, coef, intercept)
-    carry_logits(head.fc1, head.predictions, [(slice(0, len(kernel)), kernel, bias)], offset=None)
+    carry_logits(head.fc1, head.predictions, [(slice(0, len(kernel)), kernel, bias)])

@@ -5,7 +5,11 @@ loss), saves the weights of the best one to ``CHECKPOINTS/<name>-best.npz`` (the
 ``get_weights`` order) and its
 record to ``CHECKPOINTS/<name>-best.json``, and stops the fit after ``patience`` epochs without a
 better score. With ``initial_candidate`` the weights the fit starts from are scored first, as
-"epoch 0", so a fit that only makes the model worse ends where it started. :func:`restore_best`
+"epoch 0", so a fit that only makes the model worse ends where it started; a trained epoch
+replaces that start only with a strictly higher validation accuracy (no loss tie-break against
+the start: the starts are a probe or a previous stage, often more confident than a fit under
+label smoothing, whose loss penalises confidence and so would favour the trained epoch on every
+accuracy tie). :func:`restore_best`
 loads the recorded weights into the trained model after the fit. The files live beside the
 epoch checkpoints (:mod:`deepfusenet.training.checkpointing`), so a resumed fit keeps its best
 epoch, and :meth:`~deepfusenet.training.run_folder.RunFolder.remove_checkpoints` removes them.
@@ -37,6 +41,14 @@ def best_weights_path(folder: str | Path, name: str) -> Path:
 
 def _score(accuracy: float, loss: float) -> tuple[float, float]:
     return (float(accuracy), -float(loss))
+
+
+def _better(accuracy: float, loss: float, best: dict) -> bool:
+    """Whether an epoch scoring ``accuracy``/``loss`` beats the recorded ``best`` (see module
+    docstring: against the start, epoch 0, accuracy alone decides)."""
+    if int(best["epoch"]) == 0:
+        return float(accuracy) > float(best[MONITOR])
+    return _score(accuracy, loss) > _score(best[MONITOR], best[TIE_BREAK])
 
 
 class BestEpoch(keras.callbacks.Callback):
@@ -98,7 +110,7 @@ class BestEpoch(keras.callbacks.Callback):
             return
         accuracy, loss = logs[MONITOR], logs.get(TIE_BREAK, np.inf)
         best = self.record
-        if best is None or _score(accuracy, loss) > _score(best[MONITOR], best[TIE_BREAK]):
+        if best is None or _better(accuracy, loss, best):
             self._keep(epoch + 1, accuracy, loss)
             return
         if self.patience is not None and epoch + 1 - int(best["epoch"]) >= self.patience:

@@ -38,6 +38,20 @@ def test_the_starting_weights_win_when_every_epoch_is_worse(tmp_path):
         np.testing.assert_array_equal(restored, original)
 
 
+def test_an_accuracy_tie_with_the_start_keeps_the_start_whatever_the_loss(tmp_path):
+    model = tiny_model()
+    best = callback(tmp_path, model)
+    best.on_train_begin()
+    start = best.record
+    assert start["epoch"] == 0
+    best.on_epoch_end(
+        0, {"val_accuracy": start["val_accuracy"], "val_loss": start["val_loss"] / 10}
+    )
+    assert best.record["epoch"] == 0  # a tie on accuracy: the start stays
+    best.on_epoch_end(1, {"val_accuracy": start["val_accuracy"] + 0.25, "val_loss": 9.0})
+    assert best.record["epoch"] == 2  # strictly better accuracy replaces it, whatever the loss
+
+
 def test_a_better_epoch_replaces_the_start_and_ties_go_to_the_lower_loss(tmp_path):
     model = tiny_model()
     best = callback(tmp_path, model, initial=False)
