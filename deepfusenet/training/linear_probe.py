@@ -31,6 +31,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from deepfusenet.training.evaluation import confusion_matrix, metrics_from_confusion
+from deepfusenet.training.probe_weights import ProbeWeights
 
 #: Inverse L2 regularisation strengths tried on the validation split.
 C_GRID = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
@@ -219,6 +220,34 @@ def fit_linear_probe(
         "n_train": int(len(y_train)),
         "confusion_matrix": metrics["confusion_matrix"],
     }
+
+
+def fit_probe_weights(
+    train: tuple[np.ndarray, np.ndarray], c: float, n_classes: int, seed: int = 0
+) -> ProbeWeights:
+    """The coefficients of the probe :func:`fit_linear_probe` chose: the same fit, refitted.
+
+    The fit is deterministic (the same features, labels, ``C`` and seed give the same
+    coefficients), so the scores of a probe (``metrics.json``) and its weights need not be
+    stored together.
+
+    Parameters
+    ----------
+    train : ``(features (N, D), labels (N,))`` of the training split, as given to
+        :func:`fit_linear_probe`
+    c : the ``C`` it chose (its result's ``C``)
+    n_classes : K, the classes of the run
+    seed : its ``seed``
+
+    Returns
+    -------
+    ProbeWeights : standardiser and K rows of coefficients, ``softmax(logits)`` = the probe's
+    probabilities
+    """
+    features, labels = _validated("train", *train)
+    mean, std = _standardiser(features)
+    model, _ = _fit((features - mean) / std, labels, float(c), seed)
+    return ProbeWeights.from_model(model, mean, std, n_classes)
 
 
 def linear_probes(

@@ -3,7 +3,8 @@
 Three recipes, chosen by name:
 
 - ``kit`` (train.py's default, the recommended one): for a few hundred pairs. Globally average
-  pooled heads on standardised features, AdamW with weight decay, label smoothing, the best epoch by validation accuracy
+  pooled heads on standardised features that start as the run's linear probe (LP-FT) and keep
+  that start as a candidate for the best epoch, AdamW with weight decay, label smoothing, the best epoch by validation accuracy
   restored at the end of every fit (ties broken by the lower validation loss), early stopping,
   fine-tuning with a linear warm-up and a low learning rate whose first candidate is the trained
   head itself (so it never ends below the bottleneck head on the validation split), and fusion of
@@ -133,7 +134,7 @@ class FitRecipe:
 
 @dataclass(frozen=True)
 class Recipe:
-    """Every setting of the patch stages (bottleneck, finetune, fuse) of one recipe.
+    """Every setting of the patch stages (bottleneck, finetune, fuse; SAFE-CNN) of one recipe.
 
     Attributes
     ----------
@@ -152,9 +153,20 @@ class Recipe:
     fuse_last_block : the fusion stage also trains each stream's trainable block and head jointly
         (``fuse_joint``)
     thesis_slips : reproduce A.14's slip (the infrared stream trains ~1 epoch)
+    init_from_probe : the bottleneck heads start as the run's linear probe of their stream
+        (:func:`deepfusenet.models.probe_head.init_head_from_probe`; linear probing, then
+        fine-tuning), and SAFE-CNN, given a pooled skip of its codes, as the probe of its
+        concatenated codes (:func:`deepfusenet.models.autoencoder.init_safe_cnn_from_probe`); in
+        ``kit`` that start also competes as epoch 0 for the best epoch
+        (``bottleneck.initial_candidate``, ``safe_cnn.initial_candidate``), so a restored head
+        or SAFE-CNN is never below its probe on val. ``False``: Keras' random initialisation
+        (and SAFE-CNN without the skip)
     bottleneck, finetune, fuse : the fits of the stages; ``fuse`` fits the fusion head on frozen
         embeddings (``None`` when the recipe fuses jointly only, as A.14)
     fuse_joint : the joint fit of fusion head + trainable blocks (``None``: none)
+    safe_cnn : the fit of SAFE-CNN on the frozen sparse encoders (autoencoder stage); with
+        ``feature_norm`` its codes are standardised too. The thesis gives no SAFE-CNN training
+        settings (no listing), so ``thesis`` and ``legacy`` keep what the kit used before recipes
     """
 
     name: str
@@ -169,7 +181,9 @@ class Recipe:
     finetune: FitRecipe
     fuse: FitRecipe | None
     fuse_joint: FitRecipe | None
+    safe_cnn: FitRecipe
     thesis_slips: bool = False
+    init_from_probe: bool = False
     sources: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -188,7 +202,7 @@ KIT = Recipe(
     fuse_last_block=True,
     bottleneck=FitRecipe(
         "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
-        patience=10, restore_best=True,
+        patience=10, restore_best=True, initial_candidate=True,
     ),
     finetune=FitRecipe(
         "adamw", 1e-5, epochs=12, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
@@ -202,7 +216,14 @@ KIT = Recipe(
         "adamw", 5e-6, epochs=4, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
         warmup_epochs=1, patience=3, restore_best=True, initial_candidate=True,
     ),
+    safe_cnn=FitRecipe(
+        "adamw", 1e-3, epochs=40, batch_size=16, weight_decay=1e-4, label_smoothing=0.1,
+        patience=10, restore_best=True, initial_candidate=True,
+    ),
+    init_from_probe=True,
 )  # fmt: skip
+#: SAFE-CNN's fit before recipes (Adam 1e-3, 20 epochs): no listing gives the thesis's
+PRE_RECIPE_SAFE_CNN = FitRecipe("adam", 1e-3, epochs=20, batch_size=16)
 THESIS = Recipe(
     name="thesis",
     input_scaling="unit",
@@ -218,6 +239,7 @@ THESIS = Recipe(
     finetune=FitRecipe("sgd", 5e-4, epochs=30, batch_size=32, momentum=0.5),
     fuse=None,
     fuse_joint=FitRecipe("sgd", 1e-6, epochs=1, batch_size=64, momentum=0.7),
+    safe_cnn=PRE_RECIPE_SAFE_CNN,
 )
 LEGACY = Recipe(
     name="legacy",
@@ -232,11 +254,12 @@ LEGACY = Recipe(
     finetune=FitRecipe("sgd", 5e-4, epochs=4, batch_size=16, momentum=0.5, step_schedule=True),
     fuse=FitRecipe("adam", 1e-3, epochs=10, batch_size=16),
     fuse_joint=None,
+    safe_cnn=PRE_RECIPE_SAFE_CNN,
 )
 BUILT_IN = {"kit": KIT, "thesis": THESIS, "legacy": LEGACY}
 #: recipe fits per ``--<stage>-epochs`` option (``fuse`` sets both fusion fits)
 EPOCH_FITS = {"bottleneck": ("bottleneck",), "finetune": ("finetune",),
-              "fuse": ("fuse", "fuse_joint")}  # fmt: skip
+              "fuse": ("fuse", "fuse_joint"), "safe_cnn": ("safe_cnn",)}  # fmt: skip
 #: thesis_slips: A.14's infrared stream, head trained 1 epoch (``epochs=1``), the later fits
 #: run from ``initial_epoch`` equal to ``epochs`` and train nothing
 SLIP_EPOCHS = {"bottleneck": 1, "finetune": 0}
@@ -255,6 +278,7 @@ class RecipeOptions:
     patience: int | None = None
     fuse_last_block: bool | None = None
     thesis_slips: bool = False
+    init_from_probe: bool | None = None
 
 
 def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
@@ -301,8 +325,18 @@ def resolve_recipe(name: str, options: RecipeOptions | None = None) -> Recipe:
     if options.fuse_last_block is not None:
         recipe = replace(recipe, fuse_last_block=options.fuse_last_block)
         sources["fuse_last_block"] = "--fuse-last-block"
+    if options.init_from_probe is not None:
+        # the probe start and its place among the best-epoch candidates come and go together
+        recipe = replace(
+            recipe,
+            init_from_probe=options.init_from_probe,
+            bottleneck=replace(recipe.bottleneck, initial_candidate=options.init_from_probe),
+            safe_cnn=replace(recipe.safe_cnn, initial_candidate=options.init_from_probe),
+        )
+        sources["init_from_probe"] = sources["bottleneck_initial_candidate"] = "--probe-init"
+        sources["safe_cnn_initial_candidate"] = "--probe-init"
     fit_changes: dict[str, dict] = {
-        fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint")
+        fit: {} for fit in ("bottleneck", "finetune", "fuse", "fuse_joint", "safe_cnn")
     }
     for option, key, value in (
         ("--batch-size", "batch_size", options.batch_size),

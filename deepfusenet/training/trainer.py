@@ -52,9 +52,11 @@ from deepfusenet.models.autoencoder import (
     build_autoencoder,
     build_safe_cnn,
     compile_autoencoder,
-    compile_safe_cnn,
     encoder_from_autoencoder,
+    init_safe_cnn_from_probe,
     reconstruction_target,
+    safe_codes,
+    set_code_norm,
 )
 from deepfusenet.models.backbone import (
     AUTO,
@@ -94,6 +96,7 @@ from deepfusenet.models.fusion import (
     init_fusion_from_streams,
 )
 from deepfusenet.models.model_io import load_model, save_model
+from deepfusenet.models.probe_head import init_head_from_probe
 from deepfusenet.training.best_epoch import BestEpoch, best_record_path, restore_best
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
@@ -102,6 +105,8 @@ from deepfusenet.training.linear_probe import (
     PROBES,
     SAFE_CODES,
     SAFE_CODES_NOTE,
+    fit_probe_weights,
+    global_average_pool,
     linear_probes,
     probe_text,
     stage_probe_text,
@@ -109,6 +114,12 @@ from deepfusenet.training.linear_probe import (
 )
 from deepfusenet.training.plots import plot_confusion, plot_training_curves
 from deepfusenet.training.precision import resolve_precision
+from deepfusenet.training.probe_weights import (
+    PROBE_WEIGHTS_FILE,
+    ProbeWeights,
+    load_probe_weights,
+    save_probe_weights,
+)
 from deepfusenet.training.recipe import (
     FitRecipe,
     Recipe,
@@ -130,7 +141,7 @@ PRECISION_REQUESTS = ("auto", *PRECISIONS)
 #: batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)
 DEFAULT_BATCH_SIZE = 16
 #: the stages whose fits the recipe sets (:mod:`deepfusenet.training.recipe`)
-RECIPE_STAGES = ("bottleneck", "finetune", "fuse")
+RECIPE_STAGES = ("bottleneck", "finetune", "fuse", "safe_cnn")
 # checkpoint names of each stage (removed once the stage is finished)
 STAGE_MODELS = {
     "bottleneck": ["bottleneck_visual", "bottleneck_thermal"],
@@ -236,6 +247,8 @@ class TrainConfig:
     patience: int | None = None
     fuse_last_block: bool | None = None
     thesis_slips: bool = False
+    # --probe-init / --no-probe-init: the bottleneck heads start as the linear probe
+    probe_init: bool | None = None
 
 
 class RunError(ValueError):
@@ -411,6 +424,7 @@ class Training:
         self.data_registration = dataset_registration(config.data)
         self.cache_root = Path(config.cache_dir) if config.cache_dir else self.run.root / "cache"
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._probe_weights: dict[str, ProbeWeights] | None = None
         self.metrics = read_json(self.run.root / "metrics.json", {}) if config.resume else {}
         self.history = read_json(self.run.root / "history.json", {}) if config.resume else {}
         # run.json's segment_* facts, set once the segment stage has finished
@@ -445,6 +459,7 @@ class Training:
                     patience=config.patience,
                     fuse_last_block=config.fuse_last_block,
                     thesis_slips=config.thesis_slips,
+                    init_from_probe=config.probe_init,
                 ),
             )
         except ValueError as error:
@@ -833,8 +848,11 @@ class Training:
     def linear_probe(self) -> None:
         """The run's baseline (:mod:`deepfusenet.training.linear_probe`) -> ``metrics.json``.
 
-        Run before the stages, so that each stage's console line shows its probe beside it; the
-        random seeds are set again afterwards, so the stages start as they would without it.
+        Run before the stages, so that each stage's console line shows its probe beside it and
+        the bottleneck heads can start as it (``recipe.init_from_probe``); the random seeds are
+        set again afterwards, so the stages start as they would without it. The fitted
+        coefficients go to ``RUN/linear_probe.npz`` before ``metrics.json`` records the probe,
+        so a run whose metrics hold the probe also holds its coefficients.
         """
         started = time.perf_counter()
         features = {s: self.frozen_base_features(s, self.conv_base(s)) for s in STREAMS}
@@ -842,6 +860,17 @@ class Training:
         probes = linear_probes(
             features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
         )
+        weights = {
+            stream: fit_probe_weights(
+                (global_average_pool(features[stream]["train"]), labels["train"]),
+                probes[stream]["C"],
+                len(self.classes),
+                seed=self.config.seed,
+            )
+            for stream in STREAMS
+        }
+        save_probe_weights(self.run.root / PROBE_WEIGHTS_FILE, weights)
+        self._probe_weights = weights
         probes["weights"] = self.weights_label
         self.metrics["linear_probe"] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
@@ -1007,34 +1036,53 @@ class Training:
                 f", mean code activation {self.metrics[name]['mean_code_activation']:.3f}"
             )
             encoders[stream] = encoder
-        self.safe_codes_probe(encoders)
+        code_probe = self.safe_codes_probe(encoders)
 
         def inputs(split):
             visual, thermal, _ = self.arrays(split)
             return {"visual": visual, "thermal": thermal}
 
-        safe_cnn, history = self.fit(
-            lambda: compile_safe_cnn(
-                build_safe_cnn(encoders["visual"], encoders["thermal"], len(self.classes))
-            ),
+        recipe = self.recipe
+        code_norm = recipe.feature_norm
+
+        def build_safe():
+            model = build_safe_cnn(
+                encoders["visual"],
+                encoders["thermal"],
+                len(self.classes),
+                code_norm=code_norm,
+                probe_skip=recipe.init_from_probe,
+            )
+            if code_norm:
+                set_code_norm(model, safe_codes(model, inputs("train"), self.batch_size))
+            if recipe.init_from_probe:
+                init_safe_cnn_from_probe(
+                    model, code_probe.mean, code_probe.std, code_probe.coef, code_probe.intercept
+                )
+                self.log("  safe_cnn: started as the linear probe of its codes (concatenated)")
+            return model
+
+        safe_cnn, history, facts = self.fit_recipe(
+            build_safe,
             "safe_cnn",
-            self.epochs("safe_cnn"),
+            recipe.safe_cnn,
             x=inputs("train"),
             y=self.labels("train"),
-            batch_size=self.batch_size,
-            shuffle=True,
-            validation_data=self.validation(inputs),
+            validation=self.validation(inputs),
         )
         save_model(safe_cnn, self.run.model_path("safe_cnn"))
         probabilities = safe_cnn.predict(inputs("test"), verbose=0)
         self.record("safe_cnn", probabilities, self.labels("test"), history)
+        self.note_fit("safe_cnn", facts)
 
-    def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> None:
+    def safe_codes_probe(self, encoders: dict[str, keras.Model]) -> ProbeWeights:
         """SAFE-CNN's own baseline: the linear probes of the frozen encoders' pooled codes.
 
         Stored in ``metrics.json["linear_probe"]["safe_codes"]`` before SAFE-CNN trains, so that
         its console line shows them; recomputed from the encoders on a resumed stage (the same
-        weights give the same codes), its time in ``timing.json`` only.
+        weights give the same codes, and the fit is deterministic), its time in ``timing.json``
+        only. Returns the coefficients of the ``concatenated`` probe (SAFE-CNN's start with
+        ``recipe.init_from_probe``).
         """
         started = time.perf_counter()
         codes = {
@@ -1060,19 +1108,57 @@ class Training:
         probes["weights"] = self.weights_label
         self.metrics.setdefault("linear_probe", {})[SAFE_CODES] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
+        pooled = np.concatenate(
+            [global_average_pool(codes[stream]["train"]) for stream in STREAMS], axis=1
+        )
+        weights = fit_probe_weights(
+            (pooled, labels["train"]),
+            probes["concatenated"]["C"],
+            len(self.classes),
+            seed=self.config.seed,
+        )
         seconds = time.perf_counter() - started
         self.run.update_json("timing.json", {f"linear_probe_{SAFE_CODES}": seconds})
         for probe in PROBES:
             self.log(f"  {probe_text(probes, probe, SAFE_CODES)}")
+        return weights
 
     def top_model(self, shape: tuple, stream: str, train_features: np.ndarray) -> keras.Model:
-        """A new bottleneck top model of the recipe's head (its norm set on ``train_features``)."""
+        """A new bottleneck top model of the recipe's head (its norm set on ``train_features``),
+        started as the stream's linear probe with ``recipe.init_from_probe``."""
         model = build_top_model(
             shape, len(self.classes), stream, self.recipe.head, self.recipe.feature_norm
         )
         if self.recipe.feature_norm:
             set_feature_norm(model, stream, train_features)
+        if self.recipe.init_from_probe:
+            probe = self.probe_weights()[stream]
+            init_head_from_probe(model, stream, probe.mean, probe.std, probe.coef, probe.intercept)
+            self.log(f"  bottleneck_{stream}: head started as the linear probe")
         return model
+
+    def probe_weights(self) -> dict[str, ProbeWeights]:
+        """The fitted probes' coefficients (``RUN/linear_probe.npz``, :meth:`linear_probe`)."""
+        if self._probe_weights is None:
+            try:
+                self._probe_weights = load_probe_weights(self.run.root / PROBE_WEIGHTS_FILE)
+            except ValueError as error:
+                raise RunError(str(error)) from None
+        return self._probe_weights
+
+    def probe_needed(self) -> bool:
+        """Whether :meth:`linear_probe` must run: not yet in metrics.json, or its coefficients
+        missing (a run from before they were kept) while a bottleneck head is to start from them."""
+        if not set(self.stages) & set(PATCH_STAGES):
+            return False
+        if "linear_probe" not in self.metrics:
+            return True
+        heads_to_train = (
+            self.recipe.init_from_probe
+            and "bottleneck" in self.stages
+            and not (self.config.resume and self.run.stage_done("bottleneck"))
+        )
+        return heads_to_train and not (self.run.root / PROBE_WEIGHTS_FILE).is_file()
 
     def scaling_key(self) -> dict:
         """Cache-key field of the recipe's input scaling (none for caffe: the keys it always had)."""
@@ -1370,7 +1456,7 @@ class Training:
             "fuse": self.fuse_stage,
             "segment": self.segment_stage,
         }
-        if set(self.stages) & set(PATCH_STAGES) and "linear_probe" not in self.metrics:
+        if self.probe_needed():
             self.log("linear probe: started")
             with strategy.scope():
                 self.linear_probe()
