@@ -19,6 +19,7 @@ import numpy as np
 from keras import layers
 
 from deepfusenet.models.backbone import input_preprocess_layer
+from deepfusenet.models.frozen_norm import set_standardisation
 from deepfusenet.models.model_io import saved_layer
 
 HEAD_UNITS = 256
@@ -151,13 +152,7 @@ def set_feature_norm(model: keras.Model, stream: str, features: np.ndarray) -> N
     norm = Head.of(model, stream).norm
     if norm is None:
         raise ValueError(f"model {model.name!r} has no {stream}_feature_norm layer")
-    flat = np.asarray(features, dtype=np.float64).reshape(-1, features.shape[-1])
-    mean, variance = flat.mean(axis=0), flat.var(axis=0)
-    channels = features.shape[-1]
-    norm.set_weights(
-        [np.ones(channels, np.float32), np.zeros(channels, np.float32),
-         mean.astype(np.float32), variance.astype(np.float32)]
-    )  # fmt: skip
+    set_standardisation(norm, features)
 
 
 def build_top_model(
