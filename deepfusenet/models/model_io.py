@@ -35,14 +35,16 @@ CUSTOM_OBJECTS = {"KLSparsity": KLSparsity}
 def custom_objects() -> dict[str, type]:
     """Every custom class a kit ``.keras`` file may hold, by name.
 
-    The segmenter's are imported here, on first use: ``deepfusenet.models.segmenter`` imports the
-    backbone, which imports this module.
+    The segmenter's and the autoencoder's are imported here, on first use: their modules import
+    this one (importing registers them, ``deepfusenet>reconstruction_cost`` included).
     """
+    from deepfusenet.models.autoencoder import reconstruction_cost
     from deepfusenet.models.segmenter import CropToReference, PadToMultiple
     from deepfusenet.models.segmenter_loss import BceDiceLoss
 
     return {
         **CUSTOM_OBJECTS,
+        "reconstruction_cost": reconstruction_cost,
         "PadToMultiple": PadToMultiple,
         "CropToReference": CropToReference,
         "BceDiceLoss": BceDiceLoss,

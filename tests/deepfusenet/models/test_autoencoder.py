@@ -178,3 +178,25 @@ def test_safe_cnn_started_from_the_probe_of_its_codes_gives_the_probes_probabili
     assert expected.max(axis=1).mean() > 0.5  # a probe that decides, not a flat 1/3
     with pytest.raises(ValueError, match="does not fit 3 classes"):
         init_safe_cnn_from_probe(model, mean, std, probe.coef_[:2], probe.intercept_[:2])
+
+
+def test_a_saved_autoencoder_loads_where_only_model_io_is_imported(tmp_path):
+    """Its loss (eq. 25) is a registered function: load_model must find it without the caller
+    having imported deepfusenet.models.autoencoder (export.py, a notebook, a resumed run)."""
+    import subprocess
+    import sys
+
+    from deepfusenet.models.model_io import save_model
+
+    path = tmp_path / "autoencoder_visual.keras"
+    save_model(compile_autoencoder(build_autoencoder(32, "visual", code_input_size=16)), path)
+    code = (
+        "from deepfusenet.models.model_io import load_model\n"
+        f"model = load_model({str(path)!r})\n"
+        "print(model.loss.__name__)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-1500:]
+    assert result.stdout.strip().endswith("reconstruction_cost")
