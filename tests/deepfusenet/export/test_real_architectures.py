@@ -118,7 +118,8 @@ def build(kind: str, vgg_streams) -> tuple[keras.Model, str, tuple[str, ...], se
     for encoder in encoders:
         spread_the_code(encoder)
     return (
-        build_safe_cnn(*encoders, len(CLASSES)),
+        # the kit recipe's SAFE-CNN: standardised codes and the pooled skip its probe start uses
+        build_safe_cnn(*encoders, len(CLASSES), code_norm=True, probe_skip=True),
         "safe_cnn",
         ("visual", "thermal"),
         {"predictions"},
