@@ -190,10 +190,10 @@ def test_same_seed_repeats_the_run(tiny_sample, tmp_path):
         histories.append(json.loads((out / "history.json").read_text()))
     assert histories[0] == histories[1]
     assert histories[0]["safe_cnn"]["loss"][0] > 0
-    # a real cross-entropy over the 4 classes: near ln 4 in its first epoch (measured 1.92 with
-    # the kit's standardised codes and label smoothing; 1.51 before recipes)
+    # a real cross-entropy over the 4 classes, started from the probe of the codes: below ln 4
+    # in its first epoch (measured 0.633; 1.51 from random weights before recipes), not 0
     assert len(histories[0]["safe_cnn"]["loss"]) == 2
-    assert np.log(4) - 0.5 < histories[0]["safe_cnn"]["loss"][0] < np.log(4) + 1.0
+    assert 0.1 < histories[0]["safe_cnn"]["loss"][0] < np.log(4)
 
 
 @pytest.mark.parametrize("flag", [["--compare", "RUN"], ["--compare=RUN"]])
@@ -574,7 +574,8 @@ def test_recipe_is_recorded_with_the_options_that_overrode_it(tiny_sample, tmp_p
     assert run["precision_requested"] == "auto"
     assert run["precision"] == resolve_precision("auto")
     fit = json.loads((out / "metrics.json").read_text())["bottleneck_thermal"]["fit"]
-    assert 1 <= fit["best_epoch"] <= 2 and fit["epochs_trained"] == 2
+    # 0: the probe start kept (the kit's heads start as the probe and compete as epoch 0)
+    assert 0 <= fit["best_epoch"] <= 2 and fit["epochs_trained"] == 2
     # the weight decay chosen on val among the recipe's candidates, each one's score recorded
     candidates = fit["weight_decay_candidates"]
     assert [c["weight_decay"] for c in candidates] == [1e-4, 1.0]

@@ -199,15 +199,15 @@ def choose_threshold(
 
 def train_config(args: argparse.Namespace) -> TrainConfig:
     """The :class:`~deepfusenet.training.trainer.TrainConfig` of step 3 (module docstring)."""
-    from deepfusenet.training.trainer import DEFAULT_EPOCHS, TrainConfig
+    from deepfusenet.training.trainer import DEFAULT_EPOCHS, RECIPE_STAGES, TrainConfig
 
     work = args.work
     return TrainConfig(
         data=str(work / "patches"),
         out=str(work / "run"),
         stages=list(args.stages),
-        epochs={
-            **DEFAULT_EPOCHS,
+        epochs={  # as train.py: the recipe sets the epochs of its fits unless given
+            **{stage: n for stage, n in DEFAULT_EPOCHS.items() if stage not in RECIPE_STAGES},
             **{stage: getattr(args, f"{stage}_epochs") for stage in TRAIN_EPOCHS},
         },
         batch_size=TRAIN_BATCH_SIZE,
