@@ -57,7 +57,7 @@ SAFE_FC1 = "safe_fc1"
 #: default 1e-3 would damp to half
 CODE_NORM_EPSILON = 1e-5
 #: The autoencoders' and SAFE-CNN's compute dtype (see the module docstring for why not bf16).
-AUTOENCODER_DTYPE = SAFE_DTYPE = "float32"
+SAFE_DTYPE = "float32"
 
 
 def _stream_of(autoencoder: keras.Model) -> str:
@@ -106,11 +106,9 @@ def build_autoencoder(
         raise ValueError(f"code input size {code_input_size}: expected a multiple of 4, >= 8")
     inputs = keras.Input(shape=(image_size, image_size, 3), name=stream)
     x = layers.Resizing(
-        code_input_size, code_input_size, name=f"{stream}_resize", dtype=AUTOENCODER_DTYPE
+        code_input_size, code_input_size, name=f"{stream}_resize", dtype=SAFE_DTYPE
     )(inputs)
-    target = layers.Rescaling(
-        1.0 / 255.0, name=f"{stream}{TARGET_SUFFIX}", dtype=AUTOENCODER_DTYPE
-    )(x)
+    target = layers.Rescaling(1.0 / 255.0, name=f"{stream}{TARGET_SUFFIX}", dtype=SAFE_DTYPE)(x)
     x = layers.Conv2D(
         32,
         3,
@@ -118,7 +116,7 @@ def build_autoencoder(
         padding="same",
         activation="relu",
         name=f"{stream}_enc1",
-        dtype=AUTOENCODER_DTYPE,
+        dtype=SAFE_DTYPE,
     )(target)
     code = layers.Conv2D(
         code_filters,
@@ -127,9 +125,9 @@ def build_autoencoder(
         padding="same",
         activation="sigmoid",
         name=f"{stream}{CODE_SUFFIX}",
-        dtype=AUTOENCODER_DTYPE,
+        dtype=SAFE_DTYPE,
     )(x)
-    x = KLSparsity(rho, beta, name=f"{stream}_sparsity", dtype=AUTOENCODER_DTYPE)(code)
+    x = KLSparsity(rho, beta, name=f"{stream}_sparsity", dtype=SAFE_DTYPE)(code)
     x = layers.Conv2DTranspose(
         32,
         3,
@@ -137,7 +135,7 @@ def build_autoencoder(
         padding="same",
         activation="relu",
         name=f"{stream}_dec1",
-        dtype=AUTOENCODER_DTYPE,
+        dtype=SAFE_DTYPE,
     )(x)
     outputs = layers.Conv2DTranspose(
         3,
@@ -146,7 +144,7 @@ def build_autoencoder(
         padding="same",
         activation="sigmoid",
         name=f"{stream}_reconstruction",
-        dtype=AUTOENCODER_DTYPE,
+        dtype=SAFE_DTYPE,
     )(x)
     return keras.Model(inputs, outputs, name=f"{AUTOENCODER_PREFIX}{stream}")
 
