@@ -250,6 +250,53 @@ def fit_probe_weights(
     return ProbeWeights.from_model(model, mean, std, n_classes)
 
 
+def _pooled_probe_features(
+    features: Mapping[str, Mapping[str, np.ndarray]], splits: Sequence[str]
+) -> dict[str, dict[str, np.ndarray]]:
+    """``{probe: {split: (N, D) pooled features}}`` of :data:`PROBES`: each stream's globally
+    average-pooled features and both side by side (visual first)."""
+    pooled = {
+        stream: {split: global_average_pool(features[stream][split]) for split in splits}
+        for stream in ("visual", "thermal")
+    }
+    pooled["concatenated"] = {
+        split: np.concatenate([pooled["visual"][split], pooled["thermal"][split]], axis=1)
+        for split in splits
+    }
+    return pooled
+
+
+def probe_coefficients(
+    features: Mapping[str, Mapping[str, np.ndarray]],
+    train_labels: np.ndarray,
+    probes: Mapping[str, dict],
+    names: Sequence[str],
+    n_classes: int,
+    seed: int = 0,
+) -> dict[str, ProbeWeights]:
+    """The coefficients of the probes ``names`` that :func:`linear_probes` fitted.
+
+    Parameters
+    ----------
+    features : what was given to :func:`linear_probes` (its ``train`` split is used)
+    train_labels : (N,) the training split's integer labels
+    probes : :func:`linear_probes`' result (each probe's chosen ``C``)
+    names : which of :data:`PROBES` to return
+    n_classes, seed : K, and the ``seed`` given to :func:`linear_probes`
+
+    Returns
+    -------
+    ``{name: fit_probe_weights(...)}`` on the same pooled features as the probe's own fit.
+    """
+    pooled = _pooled_probe_features(features, ["train"])
+    return {
+        name: fit_probe_weights(
+            (pooled[name]["train"], train_labels), probes[name]["C"], n_classes, seed=seed
+        )
+        for name in names
+    }
+
+
 def linear_probes(
     features: Mapping[str, Mapping[str, np.ndarray]],
     labels: Mapping[str, np.ndarray],
@@ -291,14 +338,7 @@ def linear_probes(
             f"linear probes need visual and thermal features of train and test; missing streams "
             f"{missing}, splits given {splits}"
         )
-    pooled = {
-        stream: {split: global_average_pool(features[stream][split]) for split in splits}
-        for stream in ("visual", "thermal")
-    }
-    pooled["concatenated"] = {
-        split: np.concatenate([pooled["visual"][split], pooled["thermal"][split]], axis=1)
-        for split in splits
-    }
+    pooled = _pooled_probe_features(features, splits)
     result = {}
     for probe in PROBES:
         data = {split: (pooled[probe][split], labels[split]) for split in splits}

@@ -105,9 +105,8 @@ from deepfusenet.training.linear_probe import (
     PROBES,
     SAFE_CODES,
     SAFE_CODES_NOTE,
-    fit_probe_weights,
-    global_average_pool,
     linear_probes,
+    probe_coefficients,
     probe_text,
     stage_probe_text,
     summary_lines,
@@ -860,15 +859,9 @@ class Training:
         probes = linear_probes(
             features, labels, self.classes, self.vegetation_classes, seed=self.config.seed
         )
-        weights = {
-            stream: fit_probe_weights(
-                (global_average_pool(features[stream]["train"]), labels["train"]),
-                probes[stream]["C"],
-                len(self.classes),
-                seed=self.config.seed,
-            )
-            for stream in STREAMS
-        }
+        weights = probe_coefficients(
+            features, labels["train"], probes, STREAMS, len(self.classes), seed=self.config.seed
+        )
         save_probe_weights(self.run.root / PROBE_WEIGHTS_FILE, weights)
         self._probe_weights = weights
         probes["weights"] = self.weights_label
@@ -1108,15 +1101,14 @@ class Training:
         probes["weights"] = self.weights_label
         self.metrics.setdefault("linear_probe", {})[SAFE_CODES] = probes
         write_json(self.run.root / "metrics.json", self.metrics)
-        pooled = np.concatenate(
-            [global_average_pool(codes[stream]["train"]) for stream in STREAMS], axis=1
-        )
-        weights = fit_probe_weights(
-            (pooled, labels["train"]),
-            probes["concatenated"]["C"],
+        weights = probe_coefficients(
+            codes,
+            labels["train"],
+            probes,
+            ["concatenated"],
             len(self.classes),
             seed=self.config.seed,
-        )
+        )["concatenated"]
         seconds = time.perf_counter() - started
         self.run.update_json("timing.json", {f"linear_probe_{SAFE_CODES}": seconds})
         for probe in PROBES:
