@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from deepfusenet.runtime import hardware
+
 ENGINES = ("auto", "onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16")
 MATRIX_UNIT_FLAGS = ("amx_bf16", "avx512_bf16", "amx_int8", "avx512_vnni")
@@ -87,16 +89,9 @@ class EngineReport:
         }
 
 
-def cpu_flags(path: str | Path = "/proc/cpuinfo") -> set[str]:
-    """The CPU feature flags of ``path`` (empty where the file is absent, e.g. not Linux)."""
-    try:
-        text = Path(path).read_text()
-    except OSError:
-        return set()
-    for line in text.splitlines():
-        if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
-    return set()
+def cpu_flags(path: str | Path | None = None) -> set[str]:
+    """The CPU feature flags (:func:`deepfusenet.runtime.hardware.cpu_flags`)."""
+    return hardware.cpu_flags(path)
 
 
 def openvino_installed() -> bool:

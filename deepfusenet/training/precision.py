@@ -12,15 +12,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from deepfusenet.runtime.hardware import NATIVE_BF16_FLAG, read_cpu
+
 PRECISIONS = ("fp32", "bf16")
 REQUESTS = ("auto", *PRECISIONS)
-CPUINFO = Path("/proc/cpuinfo")
-#: the ``/proc/cpuinfo`` flag of the CPU's bfloat16 matrix units
-NATIVE_BF16_FLAG = "amx_bf16"
+__all__ = ["NATIVE_BF16_FLAG", "PRECISIONS", "REQUESTS", "has_native_bf16", "resolve_precision"]
 
 
-def has_native_bf16(cpuinfo: str | Path = CPUINFO) -> bool:
-    """True when ``cpuinfo`` (Linux ``/proc/cpuinfo``) lists the ``amx_bf16`` flag.
+def has_native_bf16(cpuinfo: str | Path | None = None) -> bool:
+    """True when ``cpuinfo`` (default: :func:`deepfusenet.runtime.hardware.cpuinfo_path`, Linux
+    ``/proc/cpuinfo``) lists the ``amx_bf16`` flag.
 
     Examples
     --------
@@ -30,17 +31,10 @@ def has_native_bf16(cpuinfo: str | Path = CPUINFO) -> bool:
     >>> has_native_bf16(file.name), os.remove(file.name)
     (True, None)
     """
-    try:
-        text = Path(cpuinfo).read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        return False
-    return any(
-        line.startswith("flags") and NATIVE_BF16_FLAG in line.split(":", 1)[-1].split()
-        for line in text.splitlines()
-    )
+    return read_cpu(cpuinfo).native_bf16
 
 
-def resolve_precision(requested: str, cpuinfo: str | Path = CPUINFO) -> str:
+def resolve_precision(requested: str, cpuinfo: str | Path | None = None) -> str:
     """``fp32`` or ``bf16`` for a ``--precision`` value (``auto`` decided by the CPU).
 
     Raises
