@@ -249,9 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     segment.add_argument(
         "--segment-precision",
-        default="bf16",
-        choices=["fp32", "bf16"],
-        help="precision of the segment stage",
+        default="auto",
+        choices=["auto", "fp32", "bf16"],
+        help="precision of the segment stage; auto = bf16 where the CPU has AMX, fp32 elsewhere "
+        "(bf16 is emulated and ~10x slower without AMX); a --resume may change it while the "
+        "stage has not begun",
     )
     segment.add_argument(
         "--registration",
@@ -338,6 +340,9 @@ RESUMABLE_CHANGES = (
     "strategy",
     "cache_dir",
     "restart_stages",
+    # checked by the trainer: only stages not yet begun (or restarted) take a new precision
+    "precision",
+    "segment_precision",
 )
 PATH_FIELDS = ("data", "segment_scenes")
 # fields that belong to this command line only, never restored from args.json

@@ -43,6 +43,7 @@ _OPTIONAL_TEXT = (
     "segment_precision",
     "segment_scenes",
     "precision_requested",
+    "segment_precision_requested",
 )
 SEGMENT_SPLITS = ("train", "val", "test")
 SEGMENT_FIELDS = (
@@ -50,6 +51,7 @@ SEGMENT_FIELDS = (
     "segment_crop",
     "segment_modality_dropout",
     "segment_precision",
+    "segment_precision_requested",
     "segment_scenes",
     "segment_split",
     # the segment stage is the one that reads scenes through a registration
@@ -102,12 +104,19 @@ class RunInfo:
         themselves are used at their stored resolution, scale 1)
     segment_modality_dropout : chance in [0, 1] that a training crop lost one stream
     segment_precision : the segmenter's training precision, ``fp32`` or ``bf16``
+    segment_precision_requested : what ``--segment-precision`` asked for (``auto``, ``fp32`` or
+        ``bf16``); ``None`` in files from before ``auto``
     segment_scenes : the scene folder it was trained on (absolute path)
     segment_split : scene names per split, ``{"train": [...], "val": [...], "test": [...]}``
     registration : the contents of the ``reg.json`` (``python -m preprocessing.register``) whose
         warp aligned every thermal frame onto its visual frame before the segmenter saw it;
         ``None``: the frames as stored. Export copies it into the ONNX metadata, so the runtime
         applies the same warp.
+    stage_precisions : ``{stage: "fp32" | "bf16"}`` the precision each stage trained (or trains)
+        in; a resumed run may change the precision of stages not yet started (``None`` in files
+        from before)
+    hardware : the CPU the run last ran on (:meth:`deepfusenet.runtime.hardware.Cpu.block`:
+        model, class, flags, cores, memory); ``None`` in files from before
     format_version : the ``run.json`` format (:data:`FORMAT_VERSION`; see the module docstring)
     """
 
@@ -131,9 +140,12 @@ class RunInfo:
     segment_crop: int | None = None
     segment_modality_dropout: float | None = None
     segment_precision: str | None = None
+    segment_precision_requested: str | None = None
     segment_scenes: str | None = None
     segment_split: dict[str, list[str]] | None = None
     registration: dict[str, Any] | None = None
+    stage_precisions: dict[str, str] | None = None
+    hardware: dict[str, Any] | None = None
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -212,8 +224,15 @@ class RunInfo:
             }
         if values.get("registration", 0) is None:
             del values["registration"]  # the keys a run without a warp always wrote
-        for key in ("weights_requested", "precision_requested", "recipe"):
-            if values[key] is None:
+        for key in (
+            "weights_requested",
+            "precision_requested",
+            "recipe",
+            "segment_precision_requested",
+            "stage_precisions",
+            "hardware",
+        ):
+            if key in values and values[key] is None:
                 del values[key]  # a run from before the field writes what it wrote
         ordered = {"format_version": values.pop("format_version"), **values}
         for key in ("classes", "vegetation_classes", "stages"):
@@ -268,8 +287,17 @@ class RunInfo:
         for key in ("image_size", "seed", "label_region", "segment_crop", "format_version"):
             if values.get(key) is not None and not _is_int(values[key]):
                 problems.append(f"{key} must be an integer, got {values[key]!r}")
-        if values.get("recipe") is not None and not isinstance(values["recipe"], Mapping):
-            problems.append(f"recipe must be an object or null, got {values['recipe']!r}")
+        for key in ("recipe", "hardware"):
+            if values.get(key) is not None and not isinstance(values[key], Mapping):
+                problems.append(f"{key} must be an object or null, got {values[key]!r}")
+        precisions = values.get("stage_precisions")
+        if precisions is not None and not (
+            isinstance(precisions, Mapping)
+            and all(isinstance(value, str) for value in precisions.values())
+        ):
+            problems.append(
+                f"stage_precisions must map stage names to fp32/bf16 or be null, got {precisions!r}"
+            )
         if problems:
             raise RunInfoError(f"{source}: {'; '.join(problems)}")
         # files written before format_version existed are version 1 (module docstring)

@@ -97,6 +97,7 @@ from deepfusenet.models.fusion import (
 )
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.models.probe_head import init_head_from_probe
+from deepfusenet.runtime.hardware import read_cpu
 from deepfusenet.training.best_epoch import BestEpoch, best_record_path, restore_best
 from deepfusenet.training.checkpointing import CheckpointMissingError, fit_resumable
 from deepfusenet.training.evaluation import evaluate_probabilities
@@ -135,6 +136,8 @@ STAGES = ("bottleneck", "autoencoder", "finetune", "fuse", "segment")
 # the stages of the window classifier; TrainConfig's default (train.py's default adds segment)
 PATCH_STAGES = STAGES[:4]
 PRECISIONS = ("fp32", "bf16")
+#: the stages ``--precision`` governs (``--segment-precision`` governs ``segment``)
+PRECISION_STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
 #: ``--precision`` values (``auto``: :func:`deepfusenet.training.precision.resolve_precision`)
 PRECISION_REQUESTS = ("auto", *PRECISIONS)
 #: batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)
@@ -231,7 +234,7 @@ class TrainConfig:
     encoder_blocks: int = 3
     freeze_blocks: int = 2
     modality_dropout: float = 0.0
-    segment_precision: str = "bf16"
+    segment_precision: str = "auto"
     # reg.json warping the segment stage's thermal frames onto the visual ones (None: as stored)
     registration: str | None = None
     # stages whose checkpoints are dropped so that they start again from epoch 0 (--restart-stage)
@@ -411,6 +414,9 @@ class Training:
         if bad_restart:
             raise RunError(f"--restart-stage {bad_restart}: expected stages of {list(STAGES)}")
         self.precision = self._resolve_precision(config.precision)
+        self.segment_precision = self._resolve_precision(
+            config.segment_precision, option="--segment-precision", recorded="segment_precision"
+        )
         self.recipe = self._resolve_recipe()
         self.weights_choice = self._resolve_weights(validate_weights(config.weights))
         self.weights = self.weights_choice.resolved
@@ -431,16 +437,70 @@ class Training:
         self.segment_names = self._segment_split() if "segment" in self.stages else None
 
     # ----------------------------------------------------------------------------- set-up
-    def _resolve_precision(self, requested: str) -> str:
+    def _resolve_precision(
+        self, requested: str, *, option: str = "--precision", recorded: str = "precision"
+    ) -> str:
         """``fp32``/``bf16``; ``auto`` by the CPU, but a resumed run keeps its run.json's."""
         if requested not in PRECISION_REQUESTS:
-            raise RunError(f"--precision {requested!r}: expected one of {PRECISION_REQUESTS}")
+            raise RunError(f"{option} {requested!r}: expected one of {PRECISION_REQUESTS}")
         run_file = self.run.root / RUN_FILE
         if self.config.resume and requested == "auto" and run_file.is_file():
-            recorded = RunInfo.read(run_file).precision
-            if recorded in PRECISIONS:
-                return recorded
+            previous = getattr(RunInfo.read(run_file), recorded)
+            if previous in PRECISIONS:
+                return previous
         return resolve_precision(requested)
+
+    def stage_started(self, stage: str) -> bool:
+        """Whether ``stage`` has resume checkpoints in the run folder (begun, not finished)."""
+        return any(
+            any(self.run.checkpoints.glob(f"{name}-epoch*.keras")) for name in STAGE_MODELS[stage]
+        )
+
+    def _precision_change(self, key: str, old: str, new: str) -> str | None:
+        """Why a resumed run may not change ``key`` (``precision`` / ``segment_precision``) from
+        ``old`` to ``new``, or None when it may: only stages not yet begun (or restarted with
+        ``--restart-stage``) take the new precision; finished stages keep what they trained in."""
+        run_file = self.run.root / RUN_FILE
+        now = self.segment_precision if key == "segment_precision" else self.precision
+        if run_file.is_file() and getattr(RunInfo.read(run_file), key) == now:
+            return None  # e.g. auto recorded as bf16, bf16 asked for now: nothing changes
+        governed = ["segment"] if key == "segment_precision" else PRECISION_STAGES
+        begun = [
+            stage
+            for stage in governed
+            if stage in self.stages
+            and not self.run.stage_done(stage)
+            and stage not in self.config.restart_stages
+            and self.stage_started(stage)
+        ]
+        if not begun:
+            return None
+        option = "--" + key.replace("_", "-")
+        restart = " ".join(f"--restart-stage {stage}" for stage in begun)
+        return (
+            f"{option} {new!r} (recorded: {old!r}): stage {', '.join(begun)} already began in "
+            f"{old}; leave {option} out to finish it as recorded, or restart it in {new} with "
+            f"{restart} (its finished epochs are lost)"
+        )
+
+    def stage_precisions(self) -> dict[str, str]:
+        """``{stage: precision}`` of this run: the recorded ones of finished stages, the
+        current ones of the rest (the autoencoders and SAFE-CNN always compute in float32)."""
+        run_file = self.run.root / RUN_FILE
+        recorded = {}
+        if self.config.resume and run_file.is_file():
+            recorded = RunInfo.read(run_file).stage_precisions or {}
+        precisions = {}
+        for stage in self.stages:
+            if stage in recorded and self.run.stage_done(stage):
+                precisions[stage] = recorded[stage]
+            elif stage == "segment":
+                precisions[stage] = self.segment_precision
+            elif stage == "autoencoder":
+                precisions[stage] = "fp32"
+            else:
+                precisions[stage] = self.precision
+        return {**recorded, **precisions}
 
     def _resolve_recipe(self) -> Recipe:
         """The run's recipe with the explicit options of the config applied."""
@@ -500,10 +560,6 @@ class Training:
             raise RunError(
                 f"--backbone {self.backbone}: the segment stage's encoders are VGG16; use "
                 "--backbone vgg16 or leave segment out of --stages"
-            )
-        if config.segment_precision not in PRECISIONS:
-            raise RunError(
-                f"--segment-precision {config.segment_precision!r}: expected one of {PRECISIONS}"
             )
         if config.segment_scenes is None:
             raise RunError("the segment stage needs --segment-scenes DIR (visual/, ir/, masks/)")
@@ -580,6 +636,21 @@ class Training:
                 for key in invariants
                 if previous.get(key) != getattr(self.config, key)
             }
+            refused = []
+            for key in ("precision", "segment_precision"):
+                if key in changed:
+                    old, new = changed.pop(key)
+                    why = self._precision_change(key, old, new)
+                    if why:
+                        refused.append(why)
+                    else:
+                        option = "--" + key.replace("_", "-")
+                        self.log(
+                            f"--resume: {option} {old} -> {new} for the stages not finished yet "
+                            "(recorded in run.json stage_precisions)"
+                        )
+            if refused:
+                raise RunError(f"--resume {root}: {'; '.join(refused)}")
             if (root / RUN_FILE).is_file():
                 old_run = RunInfo.read(root / RUN_FILE)
                 if self.run.stage_done("segment"):
@@ -621,6 +692,8 @@ class Training:
             data_fingerprint=self.data_fingerprint,
             precision=self.precision,
             precision_requested=self.config.precision,
+            stage_precisions=self.stage_precisions(),
+            hardware=read_cpu().block(),
             recipe=self.recipe.to_dict(),
             seed=self.config.seed,
             stages=tuple(self.stages),
@@ -1404,7 +1477,7 @@ class Training:
                 epochs=self.epochs("segment"),
                 steps_per_epoch=config.segment_steps,
                 modality_dropout=config.modality_dropout,
-                precision=config.segment_precision,
+                precision=self.segment_precision,
                 resume=config.resume,
                 seed=config.seed,
                 registration=None if config.registration is None else Path(config.registration),
@@ -1428,7 +1501,8 @@ class Training:
             "segment_threshold": float(threshold["threshold"]),
             "segment_crop": int(config.crop),
             "segment_modality_dropout": float(config.modality_dropout),
-            "segment_precision": config.segment_precision,
+            "segment_precision": self.segment_precision,
+            "segment_precision_requested": config.segment_precision,
             "segment_scenes": str(Path(config.segment_scenes).resolve()),
             "segment_split": names,
             "registration": None
@@ -1507,6 +1581,7 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
         if int(value) < 0 or not math.isfinite(value):
             raise RunError(f"epochs of {stage}: {value}; expected a non-negative integer")
     training = Training(config, log=log)
+    configure_precision(training.precision)  # a resumed run's recorded precision (auto)
     training.prepare_folder()
     started = time.perf_counter()
     log(weights_banner(training.weights_choice))
@@ -1517,6 +1592,7 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
         f"px, {training.precision} (--precision {config.precision}), recipe "
         f"{training.recipe.name}, pid {os.getpid()}, python {sys.version.split()[0]}"
     )
+    log(precision_line(training))
     metrics = training.run_all()
     for line in summary_lines(metrics):
         log(line)
@@ -1528,6 +1604,24 @@ def run_training(config: TrainConfig, log: Callable[[str], None] = _log) -> dict
     log(f"peak resident memory {peak_rss_mb:.0f} MB")
     log(weights_banner(training.weights_choice))
     return metrics
+
+
+def precision_line(training: Training) -> str:
+    """The console line saying which precision each part trains in on this CPU, and why."""
+    cpu = read_cpu()
+    why = (
+        "bf16 is native here (amx_bf16)"
+        if cpu.native_bf16
+        else "no AMX (amx_bf16) here, so auto means fp32: emulated bf16 trained 0.09x as fast on "
+        "an AVX2 CPU"
+    )
+    parts = [f"patch stages {training.precision} (--precision {training.config.precision})"]
+    if "segment" in training.stages:
+        parts.append(
+            f"segment {training.segment_precision} "
+            f"(--segment-precision {training.config.segment_precision})"
+        )
+    return f"cpu: {cpu.line()}; {', '.join(parts)}; {why}"
 
 
 def weights_banner(choice: WeightsChoice) -> str:
