@@ -130,6 +130,9 @@ def bench_mei_real(xml: Path) -> None:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     print(f"load average (1, 5, 15 min): {os.getloadavg()}  cpus: {os.cpu_count()}")
     shared = Path(os.environ.get("DEEPFUSENET_SHARED", REPO.parent / "shared"))
     xml = shared / "data" / "omnicalib" / "omni_calib_data.xml"

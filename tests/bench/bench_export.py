@@ -137,6 +137,9 @@ def build_model(image_size: int) -> tuple[keras.Model, str]:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--test-per-class", type=int, default=16)

@@ -57,6 +57,9 @@ def per_pixel_unwrap(image: np.ndarray, rows: int) -> np.ndarray:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     default_threads = cv2.getNumThreads()
     print(f"donut {DONUT_HW[1]}x{DONUT_HW[0]} (w x h) -> panorama {PANO_HW[0]}x{PANO_HW[1]} "
           f"(rows x cols), OpenCV {cv2.__version__}, load average {os.getloadavg()[0]:.1f} "

@@ -307,6 +307,9 @@ def report_memory(root: Path, small: int, large: int, size: int) -> None:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs=2, default=(200, 2000), help="pairs, two sizes")
     parser.add_argument("--image-size", type=int, default=224)

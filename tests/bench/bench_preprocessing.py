@@ -143,6 +143,9 @@ def _rate(function, repeats: int) -> float:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="frames timed per side and round")
     parser.add_argument("--rounds", type=int, default=5, help="alternating kit/baseline rounds")

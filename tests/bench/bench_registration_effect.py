@@ -120,6 +120,9 @@ def segmenter_pooled(folder: Path, split: str, out: Path, args, registration=Non
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=18, help="layouts (last 4 test, 2 val)")
     parser.add_argument("--shift", type=float, default=16.0, help="rig shift bound, px")

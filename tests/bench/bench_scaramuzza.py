@@ -41,6 +41,9 @@ def _best_of(function, repeats: int) -> float:
 
 
 def main() -> None:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     xml = (
         Path(sys.argv[1])
         if len(sys.argv) > 1

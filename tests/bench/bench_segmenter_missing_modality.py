@@ -170,6 +170,9 @@ def print_table(results: dict, rows: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("runs/bench_missing_modality"))
     parser.add_argument("--cwfid", type=Path, default=CWFID)

@@ -192,6 +192,9 @@ def window_classifier(path: Path | None, work: Path, size: int) -> Path:
 
 
 def main(argv=None) -> int:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--run", type=Path, required=True, help="folder with segmenter.keras/.onnx")
     parser.add_argument("--work", type=Path, default=Path("runs/bench_segmenter_runtime"))

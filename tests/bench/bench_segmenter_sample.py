@@ -81,6 +81,9 @@ def pooled_by_time(row: dict) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("runs/sample_seg"))
     parser.add_argument("--window-run", type=Path, help="window-classifier run folder")

@@ -45,6 +45,9 @@ def build(precision: str, args: argparse.Namespace) -> keras.Model:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="none", help="none or a VGG16 weights file")
     parser.add_argument("--crop", type=int, default=128, help="side of the crops, px")

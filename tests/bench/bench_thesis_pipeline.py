@@ -114,6 +114,9 @@ def evaluate(
 
 
 def main(argv: list[str] | None = None) -> int:
+    from deepfusenet.runtime.hardware import read_cpu
+
+    print(f"hardware: {read_cpu().line()}", flush=True)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, help="folder for the generated scenes (temporary)")
     parser.add_argument("--cwfid", type=Path, default=ROOT.parent.parent / "shared/data/cwfid")
