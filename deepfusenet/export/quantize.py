@@ -3,7 +3,12 @@
 - int8: onnxruntime's static quantisation in QDQ format (QuantizeLinear / DequantizeLinear pairs
   around each op), per-channel int8 weights, uint8 activations whose ranges are calibrated
   (MinMax) on real pairs fed by :class:`PairCalibrationReader`; the input preprocessing and the
-  classification head stay float32 (:data:`KEEP_FLOAT`). Dynamic quantisation is not
+  classification head stay float32 (:data:`KEEP_FLOAT`). The weights' range is the int8
+  *scheme* (:data:`INT8_SCHEMES`): ``portable`` (the default) stores 7-bit weights
+  (``reduce_range``, -64..63), which onnxruntime's and OpenVINO's u8 x s8 kernels compute
+  exactly on every x86-64 CPU; ``vnni`` stores full-range 8-bit weights, exact only where the
+  CPU has int8 dot products (VNNI or AMX, :data:`deepfusenet.runtime.hardware.INT8_DOT_FLAGS`):
+  without them pairs of products are added in 16 bits and saturate. Dynamic quantisation is not
   offered: it made the two-stream VGG16 ~8x slower on this CPU (shared README).
 - fp16: ``onnxruntime.transformers.float16`` with float32 inputs/outputs kept; worth keeping only
   where it is faster (measure with :func:`pairs_per_second`).
@@ -35,7 +40,7 @@ from onnxruntime.quantization import (
 )
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
-from deepfusenet.runtime import onnx_metadata
+from deepfusenet.runtime import hardware, onnx_metadata
 from deepfusenet.runtime.vegetation_runtime import to_model_input
 from preprocessing.image_io import read_thermal, read_visual
 
@@ -46,6 +51,33 @@ Feeds = dict[str, np.ndarray]
 # carried most of the int8 error on the two-stream VGG16 (bench_export: mean |diff| 0.0175 ->
 # 0.0106, max 0.29 -> 0.05 on 64 test pairs).
 KEEP_FLOAT = ("preprocess", "fusion_", "predictions")
+
+#: the int8 weight schemes: ``portable`` 7-bit weights (any x86-64 CPU), ``vnni`` full-range
+#: 8-bit weights (only CPUs with VNNI or AMX). Written as ``deepfusenet.int8_scheme``.
+INT8_SCHEMES = ("portable", "vnni")
+DEFAULT_INT8_SCHEME = "portable"
+#: the CPUs on which each scheme's int8 file computes what the export measured
+INT8_TARGETS = {
+    "portable": "any x86-64 CPU (7-bit weights)",
+    "vnni": "x86-64 CPUs with VNNI or AMX (" + ", ".join(hardware.INT8_DOT_FLAGS[:-1])
+    + " or " + hardware.INT8_DOT_FLAGS[-1] + ")",
+}  # fmt: skip
+
+
+def check_int8_scheme(scheme: str, source: str = "--int8-scheme") -> str:
+    """``scheme`` if it is one of :data:`INT8_SCHEMES`.
+
+    Raises
+    ------
+    ValueError
+        Any other value (the message names ``source`` and the choices).
+    """
+    if scheme not in INT8_SCHEMES:
+        raise ValueError(
+            f"{source} must be one of {', '.join(INT8_SCHEMES)}, got {scheme!r}; use portable "
+            "(7-bit weights, any x86-64 CPU) unless every target CPU has VNNI or AMX"
+        )
+    return scheme
 
 
 @dataclass(frozen=True)
@@ -176,6 +208,63 @@ class PairCalibrationReader(CalibrationDataReader):
         self._position = 0
 
 
+#: the metadata keys of an int8 file's scheme, beside (not inside) ``deepfusenet.extra``
+INT8_SCHEME_KEY = onnx_metadata.PREFIX + "int8_scheme"
+INT8_TARGETS_KEY = onnx_metadata.PREFIX + "int8_targets"
+INT8_CHECKED_ON_KEY = onnx_metadata.PREFIX + "int8_checked_on"
+
+
+def write_int8_scheme(model_proto: onnx.ModelProto, scheme: str, cpu: hardware.Cpu) -> None:
+    """Record the int8 scheme in ``model_proto``: ``deepfusenet.int8_scheme`` (``portable`` /
+    ``vnni``), ``deepfusenet.int8_targets`` (:data:`INT8_TARGETS`) and
+    ``deepfusenet.int8_checked_on`` (``cpu.line()``, where the agreement was measured).
+
+    They are not :class:`~deepfusenet.runtime.onnx_metadata.ModelInfo` fields, so
+    :func:`~deepfusenet.runtime.onnx_metadata.write_metadata` drops them: call this last.
+    """
+    check_int8_scheme(scheme, "write_int8_scheme(scheme=...)")
+    facts = {
+        INT8_SCHEME_KEY: scheme,
+        INT8_TARGETS_KEY: INT8_TARGETS[scheme],
+        INT8_CHECKED_ON_KEY: cpu.line(),
+    }
+    kept = [(p.key, p.value) for p in model_proto.metadata_props if p.key not in facts]
+    del model_proto.metadata_props[:]
+    for key, value in [*kept, *facts.items()]:
+        entry = model_proto.metadata_props.add()
+        entry.key, entry.value = key, value
+
+
+def int8_scheme_note(scheme: str, cpu: hardware.Cpu) -> str:
+    """What an int8 agreement measured on ``cpu`` with ``scheme`` says about other CPUs.
+
+    One sentence for the gate's line and its refusal: the CPU it was measured on, and whether
+    the figure holds on the scheme's targets (:data:`INT8_TARGETS`).
+    """
+    check_int8_scheme(scheme, "int8_scheme_note(scheme=...)")
+    here = f"measured on this CPU: {cpu.line()}"
+    if scheme == "portable":
+        return (
+            f"int8 scheme portable (7-bit weights), {here}; 7-bit weights compute the same on "
+            "every x86-64 CPU, so this agreement holds on any of them (the runtime re-checks "
+            "the stored pairs at open)"
+        )
+    if cpu.int8_dot:
+        dots = ", ".join(flag for flag in hardware.INT8_DOT_FLAGS if cpu.has(flag))
+        return (
+            f"int8 scheme vnni (full-range 8-bit weights), {here} (int8 dot products: {dots}); "
+            f"the agreement holds on {INT8_TARGETS['vnni']}; on a CPU without them these "
+            "weights saturate (the runtime re-checks the stored pairs at open)"
+        )
+    missing = ", ".join(cpu.missing(hardware.INT8_DOT_FLAGS))
+    return (
+        f"int8 scheme vnni (full-range 8-bit weights), {here}; this CPU lacks VNNI/AMX "
+        f"(missing: {missing}), so full-range weights saturate here; the agreement measured "
+        "here does not hold for the VNNI target either way: export on the target, or use "
+        "--int8-scheme portable"
+    )
+
+
 def quantize_int8(
     fp32_path: str | Path,
     out_path: str | Path,
@@ -184,6 +273,7 @@ def quantize_int8(
     per_channel: bool = True,
     calibration_batch_size: int = 1,
     keep_float: Sequence[str] = KEEP_FLOAT,
+    scheme: str = DEFAULT_INT8_SCHEME,
 ) -> None:
     """Static QDQ int8 quantisation of a float32 ONNX model.
 
@@ -195,12 +285,20 @@ def quantize_int8(
     per_channel : one weight scale per output channel (recommended for convolutions)
     calibration_batch_size : pairs per calibration batch
     keep_float : nodes whose name contains any of these stay float32 (default :data:`KEEP_FLOAT`)
+    scheme : ``"portable"`` (7-bit weights, ``reduce_range=True``: exact on any x86-64 CPU) or
+        ``"vnni"`` (full-range 8-bit weights: only for CPUs with VNNI or AMX)
+
+    Raises
+    ------
+    ValueError
+        ``scheme`` is not one of :data:`INT8_SCHEMES`.
 
     Notes
     -----
     The graph is first run through ``quant_pre_process`` (shape inference + graph optimisation),
     as onnxruntime recommends; metadata is copied over from ``fp32_path``.
     """
+    check_int8_scheme(scheme, "quantize_int8(scheme=...)")
     with tempfile.TemporaryDirectory(dir=Path(out_path).parent) as scratch:
         prepared = Path(scratch) / "prepared.onnx"
         quant_pre_process(str(fp32_path), str(prepared), skip_symbolic_shape=True)
@@ -216,6 +314,7 @@ def quantize_int8(
             weight_type=QuantType.QInt8,
             calibrate_method=CalibrationMethod.MinMax,
             nodes_to_exclude=excluded,
+            reduce_range=scheme == "portable",
         )
     source = onnx.load(str(fp32_path), load_external_data=False)
     quantized = onnx.load(str(out_path))

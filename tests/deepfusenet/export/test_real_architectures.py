@@ -41,8 +41,11 @@ SIZE = 32
 SAFE_SIZE = 40  # resized to a 16 px code input: a non-integer ratio (2.5), as 224 -> 64 is
 CLASSES = ("soil", "weed", "crop")
 PARITY = 1e-4
-# int8 vs float32 on the 16 pairs: top-1 agreement measured 100 % (93.8 % for SAFE-CNN), mean
-# |diff| 0.010-0.022; every pair whose float32 winner leads by CONFIDENT must keep its winner.
+# int8 (default portable scheme, 7-bit weights) vs float32 on the 16 pairs, measured on an AVX2
+# EPYC without VNNI: top-1 agreement 100 % for DeepFuseNet, fine-tuned VGG16 and SAFE-CNN, mean
+# |diff| 0.013 / 0.018 / 0.028. Full-range weights (vnni scheme) saturate on that CPU: 93.8 %,
+# 87.5 %, 25 % (mean |diff| 0.063 / 0.067 / 0.27), which these asserts refuse. Every pair whose
+# float32 winner leads by CONFIDENT must keep its winner.
 MIN_AGREEMENT = 0.85
 CONFIDENT = 0.25
 MATRIX_OPS = ("Conv", "MatMul", "Gemm")
