@@ -2,6 +2,8 @@
 
     python export.py --model RUN/deepfusenet.keras --out deepfusenet.onnx
     python export.py --model RUN/deepfusenet.keras --out deepfusenet.onnx --quantize int8
+    python export.py --model RUN/deepfusenet.keras --out deepfusenet.onnx --quantize int8 \
+        --int8-scheme vnni      # full-range weights: only for robots whose CPU has VNNI or AMX
     python export.py --model RUN/safe_cnn.keras --out safe_cnn.onnx
     python export.py --model RUN/finetune_visual.keras --out visual.onnx
     python export.py --model RUN/segmenter.keras --out segmenter.onnx --quantize int8
@@ -11,11 +13,18 @@ The float32 export is always made; ``--quantize int8`` and ``--fp16`` add ``<out
 ``<out>.fp16.onnx`` beside it. Every file is loaded back into onnxruntime and run on the same pairs
 as its reference (Keras for float32, the float32 ONNX for the copies): real test pairs of the run's
 dataset (``run.json`` "data") when present, else generated pixels. The command prints max and mean
-absolute difference and top-1 agreement, and exits non-zero keeping nothing (all outputs are
-staged as temp files and renamed into place only when every check passed) when float32 differs
-from Keras by more than ``--tolerance`` or a copy agrees on fewer than ``--min-agreement`` of the
-pairs (or fp16 is not faster). The ONNX files carry their metadata (``deepfusenet.runtime.onnx_metadata``),
-which the runtime (``python -m deepfusenet.runtime``) reads.
+absolute difference and top-1 agreement. All outputs are staged as temp files and renamed into
+place once verified: when float32 differs from Keras by more than ``--tolerance`` nothing is
+kept (exit 1); when a copy agrees on fewer than ``--min-agreement`` of the pairs (or fp16 is not
+faster) the copy is refused but the verified float32 file is still written (exit 1, the message
+names the cause and what to do). The ONNX files carry their metadata
+(``deepfusenet.runtime.onnx_metadata``), which the runtime (``python -m deepfusenet.runtime``) reads.
+
+``--int8-scheme`` chooses the int8 weights: ``portable`` (default) 7-bit weights, whose measured
+agreement holds on any x86-64 CPU; ``vnni`` full-range 8-bit weights, for targets with VNNI or
+AMX only (on other CPUs the u8 x s8 kernels saturate). The int8 file records
+``deepfusenet.int8_scheme``, ``deepfusenet.int8_targets`` and ``deepfusenet.int8_checked_on`` (the
+CPU its agreement was measured on), and the gate's line says what the figure means elsewhere.
 
 The dense segmenter (``segmenter.keras``, :mod:`deepfusenet.export.segmenter_export`) is exported
 with dynamic batch, height and width and checked on full frames (the run's test scenes);
@@ -23,8 +32,9 @@ with dynamic batch, height and width and checked on full frames (the run's test 
 keep their label and the pooled IoU drops by <= 0.5 points. Its run.json must hold the
 ``segment_threshold`` chosen on validation (stored in the metadata).
 
-Exit status: 0 exported; 1 verification refused the export; 2 bad input (missing or non-Keras
-model, wrong inputs, tf2onnx failure, unwritable output).
+Exit status: 0 exported; 1 verification refused the export or a copy (the float32 file is
+written when it was verified); 2 bad input (missing or non-Keras model, wrong inputs, unknown
+option value, tf2onnx failure, unwritable output).
 """
 
 from __future__ import annotations
@@ -37,7 +47,7 @@ from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
-from deepfusenet.export import exporter, onnx_export  # noqa: E402
+from deepfusenet.export import exporter, onnx_export, quantize  # noqa: E402
 from deepfusenet.export.exporter import ExportOptions, VerificationError  # noqa: E402
 
 
@@ -69,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reduced = parser.add_argument_group("reduced precision")
     reduced.add_argument("--quantize", choices=["int8"], help="also write <out>.int8.onnx")
+    reduced.add_argument(
+        "--int8-scheme",
+        choices=quantize.INT8_SCHEMES,
+        default=quantize.DEFAULT_INT8_SCHEME,
+        help="int8 weights: portable = 7-bit, any x86-64 CPU (default); vnni = full-range 8-bit, "
+        "only for target CPUs with VNNI or AMX",
+    )
     reduced.add_argument("--fp16", action="store_true", help="also write <out>.fp16.onnx")
     reduced.add_argument("--min-agreement", type=float, default=exporter.DEFAULT_MIN_AGREEMENT)
     reduced.add_argument(
@@ -101,6 +118,7 @@ def options_from_args(args: argparse.Namespace) -> ExportOptions:
         calibration_pairs=args.calibration_pairs,
         speed_batch=args.speed_batch,
         split=args.split,
+        int8_scheme=args.int8_scheme,
     )
 
 

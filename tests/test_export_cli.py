@@ -21,8 +21,9 @@ from keras import layers  # noqa: E402
 
 import export  # noqa: E402
 from deepfusenet.data.dataset import discover  # noqa: E402
-from deepfusenet.export import onnx_export, quantize  # noqa: E402
+from deepfusenet.export import exporter, onnx_export, quantize  # noqa: E402
 from deepfusenet.models.model_io import save_model  # noqa: E402
+from deepfusenet.runtime import hardware  # noqa: E402
 from deepfusenet.runtime.onnx_metadata import read_metadata  # noqa: E402
 from deepfusenet.runtime.vegetation_runtime import VegetationRuntime  # noqa: E402
 from preprocessing.image_io import THERMAL_NORMALISATION  # noqa: E402
@@ -135,7 +136,7 @@ def test_int8_reports_agreement_and_accuracy(run_folder, tmp_path, capsys):
     # the default --min-agreement (99 %): int8 must agree on every one of the 4 test pairs
     assert export.main([*argv, "--calibration-pairs", "4"]) == 0
     printed = capsys.readouterr().out
-    assert "int8: calibrating on 4 train pairs of" in printed
+    assert "int8 (portable scheme): calibrating on 4 train pairs of" in printed
     line = next(line for line in printed.splitlines() if "int8 ONNX vs fp32 ONNX" in line)
     assert "on 4 test pairs" in line and "top-1 agreement 100.0% (4/4)" in line, line
     numbers = re.search(r"max \|diff\| ([\d.e+-]+), mean \|diff\| ([\d.e+-]+)", line)
@@ -146,6 +147,16 @@ def test_int8_reports_agreement_and_accuracy(run_folder, tmp_path, capsys):
     assert read_metadata(int8).precision == "int8-qdq"
     assert read_metadata(int8).extra["top1_agreement_with_fp32"].startswith("1.0000 on 4 test")
     assert read_metadata(out).precision == "fp32"
+    props = quantize.load_session(int8).get_modelmeta().custom_metadata_map
+    assert props["deepfusenet.int8_scheme"] == "portable"  # the default; engines.py reads this key
+    assert props["deepfusenet.int8_targets"] == "any x86-64 CPU (7-bit weights)"
+    assert props["deepfusenet.int8_checked_on"] == hardware.read_cpu().line()
+    assert f"measured on this CPU: {hardware.read_cpu().line()}" in printed
+    assert "this agreement holds on any of them" in printed
+    assert (
+        "deepfusenet.int8_scheme"
+        not in quantize.load_session(out).get_modelmeta().custom_metadata_map
+    )
     ops = {node.op_type for node in onnx.load(str(int8)).graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops
     # the files themselves, run here on the dataset's test pairs, agree as the export said
@@ -167,13 +178,95 @@ def _negated_copy(source: Path, target: Path) -> None:
     onnx.save(model, str(target))
 
 
-def test_int8_below_min_agreement_keeps_nothing(run_folder, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(quantize, "quantize_int8", lambda src, dst, calib: _negated_copy(src, dst))
+def _copy(source: Path, target: Path) -> None:
+    """A 'quantised' model that agrees with float32 on every pair: the float32 file itself."""
+    onnx.save(onnx.load(str(source)), str(target))
+
+
+def test_int8_below_min_agreement_keeps_the_fp32_file(run_folder, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(
+        quantize, "quantize_int8", lambda src, dst, calib, **kw: _negated_copy(src, dst)
+    )
     out = tmp_path / "m.onnx"
     argv = export_args(run_folder / "deepfusenet.keras", out, "--quantize", "int8")
     assert export.main(argv) == 1
-    assert "below --min-agreement 99.0%; nothing kept" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("export.py: refused: int8 export agrees with float32 on"), err
+    assert "below --min-agreement 99.0%" in err
+    assert f"the verified float32 file is still written ({out})" in err
+    for remedy in ("--calibration-pairs", "--int8-scheme portable", "lower --min-agreement"):
+        assert remedy in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.onnx"]  # no int8, no temp
+    assert read_metadata(out).precision == "fp32"
+
+
+AVX2_CPU = "model name\t: Fake EPYC\nflags\t\t: fpu sse2 avx2 fma\n"
+VNNI_CPU = "model name\t: Fake Xeon\nflags\t\t: fpu avx2 fma avx512f avx512_vnni amx_int8\n"
+
+
+@pytest.mark.parametrize("cpu", [AVX2_CPU, VNNI_CPU], ids=["avx2", "vnni"])
+@pytest.mark.parametrize("agrees", [True, False], ids=["accepted", "refused"])
+def test_the_vnni_gate_decides_on_the_measured_agreement_and_names_the_cpu(
+    run_folder, tmp_path, monkeypatch, capsys, cpu, agrees
+):
+    # the CPU and the int8 copy's agreement are both faked: the gate's decision and message are
+    # tested, not whether this machine's kernels saturate
+    (tmp_path / "cpuinfo").write_text(cpu)
+    monkeypatch.setenv(hardware.CPUINFO_ENV, str(tmp_path / "cpuinfo"))
+    fake = hardware.read_cpu()
+    schemes = []
+
+    def fake_quantize(src, dst, calib, *, scheme, **kw):
+        schemes.append(scheme)
+        (_copy if agrees else _negated_copy)(src, dst)
+
+    monkeypatch.setattr(quantize, "quantize_int8", fake_quantize)
+    out = tmp_path / "out" / "m.onnx"
+    out.parent.mkdir()
+    argv = export_args(run_folder / "deepfusenet.keras", out, "--quantize", "int8")
+    assert export.main([*argv, "--int8-scheme", "vnni"]) == (0 if agrees else 1)
+    assert schemes == ["vnni"]
+    captured = capsys.readouterr()
+    assert "int8 (vnni scheme): calibrating" in captured.out
+    assert f"measured on this CPU: {fake.line()}" in captured.out
+    lacks = "this CPU lacks VNNI/AMX (missing: avx512_vnni, avx_vnni, amx_int8)"
+    assert (lacks in captured.out) == (cpu == AVX2_CPU)
+    int8 = out.with_suffix(".int8.onnx")
+    assert read_metadata(out).precision == "fp32"  # the fp32 file is written either way
+    if agrees:
+        assert captured.err == ""
+        props = quantize.load_session(int8).get_modelmeta().custom_metadata_map
+        assert props["deepfusenet.int8_scheme"] == "vnni"
+        assert props["deepfusenet.int8_targets"] == (
+            "x86-64 CPUs with VNNI or AMX (avx512_vnni, avx_vnni or amx_int8)"
+        )
+        assert props["deepfusenet.int8_checked_on"] == fake.line()
+        return
+    assert not int8.exists() and sorted(p.name for p in out.parent.iterdir()) == ["m.onnx"]
+    err = captured.err
+    assert "below --min-agreement 99.0%" in err and fake.line() in err, err
+    assert f"the verified float32 file is still written ({out})" in err
+    if cpu == AVX2_CPU:
+        assert lacks in err and "does not hold for the VNNI target either way" in err, err
+        assert "export on the target, or use --int8-scheme portable" in err
+    else:
+        assert "lacks" not in err and "int8 dot products: avx512_vnni, amx_int8" in err, err
+
+
+def test_an_unknown_int8_scheme_is_a_usage_error(run_folder, tmp_path, capsys):
+    argv = export_args(run_folder / "deepfusenet.keras", tmp_path / "m.onnx", "--quantize", "int8")
+    with pytest.raises(SystemExit) as exit_status:
+        export.main([*argv, "--int8-scheme", "bogus"])
+    assert exit_status.value.code == 2
+    err = capsys.readouterr().err
+    assert "--int8-scheme: invalid choice: 'bogus'" in err and "portable" in err, err
     assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="--int8-scheme must be one of portable, vnni, got 'x'"):
+        exporter.run_export(
+            exporter.ExportOptions(
+                run_folder / "deepfusenet.keras", tmp_path / "m.onnx", int8_scheme="x"
+            )
+        )
 
 
 def test_export_that_differs_from_keras_keeps_nothing(run_folder, tmp_path, monkeypatch, capsys):
@@ -206,7 +299,9 @@ def test_fp16_is_kept_only_when_faster(
     captured = capsys.readouterr()
     assert f"{fp16_speed:.2f}x" in captured.out
     if status:
-        assert "fp16 is not faster than float32" in captured.err and not out.exists()
+        assert "fp16 is not faster than float32" in captured.err
+        assert "the verified float32 file is still written" in captured.err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["m.onnx"]
     else:
         assert read_metadata(tmp_path / "m.fp16.onnx").precision == "fp16"
 

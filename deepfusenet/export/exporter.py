@@ -7,7 +7,14 @@ line into :class:`ExportOptions`). The float32 export (:func:`export_onnx_fp32`)
 and run on the same pairs as its reference (Keras for float32, the float32 ONNX for the copies):
 real test pairs of the run's dataset (``run.json`` "data") when present, else generated pixels.
 Max and mean absolute difference and top-1 agreement are printed; all outputs are staged as temp
-files and renamed into place only when every check passed, so a refused export keeps nothing.
+files and renamed into place once verified: a float32 file that differs from Keras keeps nothing;
+a refused int8 or fp16 copy (:class:`CopyRefused`) still writes the verified float32 file (and
+any copy verified before it), so a user who asked for int8 always has a model. The int8 copy's
+weights follow ``int8_scheme`` (:data:`deepfusenet.export.quantize.INT8_SCHEMES`: ``portable``
+7-bit weights for any x86-64 CPU, the default; ``vnni`` full-range weights for CPUs with VNNI or
+AMX); the file records the scheme, its target CPUs and the CPU its agreement was measured on
+(:func:`deepfusenet.export.quantize.write_int8_scheme`), and the gate's line says what that
+measurement means on other CPUs (:func:`deepfusenet.export.quantize.int8_scheme_note`).
 The ONNX files carry their metadata (:mod:`deepfusenet.runtime.onnx_metadata`, built from the
 run by :func:`deepfusenet.export.run_metadata.info_from_run`), which the runtime
 (``python -m deepfusenet.runtime``) reads, and a few of the verified pairs with the float32
@@ -28,8 +35,9 @@ import numpy as np
 import onnx
 
 from deepfusenet.export import onnx_export, quantize
+from deepfusenet.export.quantize import DEFAULT_INT8_SCHEME
 from deepfusenet.export.run_metadata import info_from_run
-from deepfusenet.runtime import onnx_metadata, parity_pairs
+from deepfusenet.runtime import hardware, onnx_metadata, parity_pairs
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RUN_FILE, RunInfo
 
@@ -42,6 +50,27 @@ DEFAULT_SPEED_BATCH = 8
 
 class VerificationError(RuntimeError):
     """An export was loaded back and did not reproduce its reference closely enough."""
+
+
+class CopyRefused(VerificationError):
+    """A reduced-precision (int8 / fp16) copy was refused; the verified float32 file is kept.
+
+    Attributes
+    ----------
+    kept : the staged files verified before the refusal (the float32 one first), which
+        :func:`run_export` still renames into place
+    """
+
+    def __init__(self, message: str, kept: Sequence[Staged] = ()) -> None:
+        super().__init__(message)
+        self.kept = list(kept)
+
+
+#: what to do when a copy is refused (the end of every refusal message)
+COPY_REFUSED_HINT = (
+    "calibrate on more pairs (--calibration-pairs), use --int8-scheme portable, lower "
+    "--min-agreement, or deploy the float32 file"
+)
 
 
 @dataclass(frozen=True)
@@ -64,6 +93,8 @@ class ExportOptions:
     min_agreement : smallest top-1 agreement with float32 a reduced-precision copy needs, in [0, 1]
     calibration_pairs : train pairs int8 is calibrated on
     speed_batch : batch size of the fp16 speed check
+    int8_scheme : the int8 weights, ``"portable"`` (7-bit, any x86-64 CPU; default) or ``"vnni"``
+        (full-range, CPUs with VNNI or AMX only); :data:`deepfusenet.export.quantize.INT8_SCHEMES`
     split : the run's scenes per split (``train:...,val:...,test:...``) for a segmenter: its
         test scenes are the parity frames, its training scenes the int8 calibration crops
         (default: run.json ``split`` when it has one)
@@ -84,6 +115,7 @@ class ExportOptions:
     calibration_pairs: int = DEFAULT_CALIBRATION_PAIRS
     speed_batch: int = DEFAULT_SPEED_BATCH
     split: str | None = None
+    int8_scheme: str = DEFAULT_INT8_SCHEME
 
 
 @dataclass
@@ -300,7 +332,12 @@ def store_parity_pairs(
 
 
 def _reduced_copy_check(
-    name: str, fp32_temp: Path, candidate_temp: Path, samples: Samples, min_agreement: float
+    name: str,
+    fp32_temp: Path,
+    candidate_temp: Path,
+    samples: Samples,
+    min_agreement: float,
+    note: str = "",
 ) -> tuple[str, float]:
     reference = quantize.run_session(quantize.load_session(fp32_temp), samples.feeds)
     candidate = quantize.run_session(quantize.load_session(candidate_temp), samples.feeds)
@@ -312,11 +349,12 @@ def _reduced_copy_check(
             f"fp32 {quantize.accuracy(reference, samples.labels):.1%}"
         )
     print(line)
+    if note:
+        print(f"  {note}")
     if agreement.top1_agreement < min_agreement:
-        raise VerificationError(
+        raise CopyRefused(
             f"{name} export agrees with float32 on {agreement.top1_agreement:.1%} of pairs, below "
-            f"--min-agreement {min_agreement:.1%}; nothing kept (calibrate on more pairs with "
-            "--calibration-pairs, or deploy the float32 model)"
+            f"--min-agreement {min_agreement:.1%}" + (f" ({note})" if note else "")
         )
     return line, agreement.top1_agreement
 
@@ -330,12 +368,25 @@ def _with_facts(temp: Path, info: ModelInfo, **facts: str) -> None:
 def export_onnx_int8(
     fp32: Staged, info: ModelInfo, samples: Samples, options: ExportOptions
 ) -> Staged:
-    """Static QDQ int8 (per-channel weights) calibrated on ``samples.calibration``; verified."""
+    """Static QDQ int8 (per-channel weights of ``options.int8_scheme``) calibrated on
+    ``samples.calibration``; verified on this CPU, whose line the file records.
+
+    Raises
+    ------
+    CopyRefused
+        Top-1 agreement with float32 below ``options.min_agreement`` (the message names this CPU
+        and what the figure means on the scheme's targets).
+    """
     out = fp32.final.with_suffix(".int8.onnx")
     temp = _temp_path(out)
-    print(f"int8: calibrating on {samples.calibration_source}")
-    quantize.quantize_int8(fp32.temp, temp, samples.calibration)
-    line, agreement = _reduced_copy_check("int8", fp32.temp, temp, samples, options.min_agreement)
+    scheme = options.int8_scheme
+    print(f"int8 ({scheme} scheme): calibrating on {samples.calibration_source}")
+    quantize.quantize_int8(fp32.temp, temp, samples.calibration, scheme=scheme)
+    cpu = hardware.read_cpu()
+    note = quantize.int8_scheme_note(scheme, cpu)
+    line, agreement = _reduced_copy_check(
+        "int8", fp32.temp, temp, samples, options.min_agreement, note
+    )
     int8_info = replace(info, precision="int8-qdq")
     _with_facts(
         temp,
@@ -343,13 +394,22 @@ def export_onnx_int8(
         calibration=samples.calibration_source,
         top1_agreement_with_fp32=f"{agreement:.4f} on {samples.source}",
     )
+    proto = onnx.load(str(temp))
+    quantize.write_int8_scheme(proto, scheme, cpu)
+    onnx.save(proto, str(temp))
     return Staged(temp, out, line)
 
 
 def export_onnx_fp16(
     fp32: Staged, info: ModelInfo, samples: Samples, options: ExportOptions
 ) -> Staged:
-    """float16 copy, kept only when it agrees and is faster than float32 here (measured)."""
+    """float16 copy, kept only when it agrees and is faster than float32 here (measured).
+
+    Raises
+    ------
+    CopyRefused
+        It agrees on fewer than ``options.min_agreement`` of the pairs, or is not faster.
+    """
     out = fp32.final.with_suffix(".fp16.onnx")
     temp = _stage(quantize.convert_fp16(onnx.load(str(fp32.temp))), out)
     line, agreement = _reduced_copy_check("fp16", fp32.temp, temp, samples, options.min_agreement)
@@ -366,9 +426,7 @@ def export_onnx_fp16(
     )
     print(f"  {speed}")
     if ratio <= 1.0:
-        raise VerificationError(
-            f"fp16 is not faster than float32 on this machine ({speed}); nothing kept"
-        )
+        raise CopyRefused(f"fp16 is not faster than float32 on this machine ({speed})")
     _with_facts(temp, replace(info, precision="fp16"), top1_agreement_with_fp32=f"{agreement:.4f}")
     return Staged(temp, out, f"{line}; {speed}")
 
@@ -379,16 +437,21 @@ def run_export(options: ExportOptions) -> list[Path]:
     Steps: check every output is writable and the options are in range; load the Keras model and
     its run.json; resolve the model kind; convert to float32 ONNX with the run's metadata and
     compare it with Keras on the run's test pairs (:func:`collect_samples`); optionally make the
-    int8 / fp16 copies and compare them with the float32 file; only when every check passed are
-    the staged files renamed into place (nothing is kept otherwise).
+    int8 / fp16 copies and compare them with the float32 file; the verified staged files are
+    renamed into place (temp + rename): all of them when every check passed, the float32 file
+    (and any copy verified before) when a copy was refused, none when float32 itself failed.
 
     Raises
     ------
+    CopyRefused
+        An int8 or fp16 copy was refused; the verified float32 file was written (the message
+        names it, the cause and what to do).
     VerificationError
-        An export did not reproduce its reference closely enough (nothing written).
+        The float32 export did not reproduce Keras closely enough (nothing written).
     ValueError
         Bad input: a missing or non-Keras model, a missing or malformed run.json, wrong inputs,
-        an unwritable output, options out of range (messages name the file or option).
+        an unwritable output, options out of range or an unknown ``int8_scheme`` (messages name
+        the file or option).
     deepfusenet.export.onnx_export.ConversionError
         tf2onnx could not convert the model.
     """
@@ -399,6 +462,7 @@ def run_export(options: ExportOptions) -> list[Path]:
         outputs.append(options.out.with_suffix(".fp16.onnx"))
     for path in outputs:
         check_writable(path)
+    quantize.check_int8_scheme(options.int8_scheme)
     if not 0.0 <= options.min_agreement <= 1.0:
         raise ValueError(f"--min-agreement must be in [0, 1], got {options.min_agreement}")
     if options.verify_pairs < 1 or options.calibration_pairs < 1:
@@ -414,7 +478,10 @@ def run_export(options: ExportOptions) -> list[Path]:
     if kind == onnx_metadata.SEGMENTER_KIND:
         from deepfusenet.export.segmenter_export import export_segmenter
 
-        staged = export_segmenter(model, run, run_path, options)
+        try:
+            staged = export_segmenter(model, run, run_path, options)
+        except CopyRefused as error:
+            _keep_verified(error, outputs)
         return _keep(staged, outputs)
     names = onnx_export.EXPECTED_INPUTS[kind]
     image_size = onnx_export.check_inputs(model, names, str(options.model))
@@ -436,10 +503,26 @@ def run_export(options: ExportOptions) -> list[Path]:
             staged.append(export_onnx_int8(staged[0], info, samples, options))
         if options.fp16:
             staged.append(export_onnx_fp16(staged[0], info, samples, options))
+    except CopyRefused as error:
+        _keep_verified(error, outputs, staged)
     except BaseException:
         _keep([], outputs)
         raise
     return _keep(staged, outputs)
+
+
+def _keep_verified(
+    error: CopyRefused, outputs: Sequence[Path], staged: Sequence[Staged] | None = None
+) -> None:
+    """Write the files verified before a refused copy (``staged``, else ``error.kept``), then
+    raise the refusal again, naming them and what to do."""
+    written = _keep(error.kept if staged is None else staged, outputs)
+    kept = ", ".join(str(path) for path in written) or "nothing"
+    raise CopyRefused(
+        f"{error}; the verified float32 file is still written ({kept}); to get the copy, "
+        f"{COPY_REFUSED_HINT}",
+        [],
+    ) from error
 
 
 def _keep(staged: Sequence[Staged], outputs: Sequence[Path]) -> list[Path]:

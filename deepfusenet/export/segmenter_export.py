@@ -12,12 +12,17 @@ What :func:`deepfusenet.export.exporter.run_export` runs for model kind ``segmen
    frames of two sizes when the run's scenes are not at hand), max |diff| <= ``--tolerance``;
    two of those frames and the float32 file's outputs on them are stored in the file, for the
    runtime's engine parity check (:func:`deepfusenet.export.exporter.store_parity_pairs`);
-4. ``--quantize int8``: static QDQ calibrated on random training crops of the run's scenes, kept
-   only when :func:`int8_decision` accepts it on the test scenes: >= 99.5 % of the test pixels
-   keep their label (probability > threshold) and the pooled IoU against the masks drops by at
-   most 0.5 points. Both figures are printed.
+4. ``--quantize int8``: static QDQ (weights of ``--int8-scheme``, default ``portable`` 7-bit)
+   calibrated on random training crops of the run's scenes, kept only when
+   :func:`int8_decision` accepts it on the test scenes: >= 99.5 % of the test pixels keep their
+   label (probability > threshold) and the pooled IoU against the masks drops by at most 0.5
+   points. Both figures are printed, with the CPU they were measured on and what they mean on
+   the scheme's targets (:func:`deepfusenet.export.quantize.int8_scheme_note`); the file records
+   the scheme (:func:`deepfusenet.export.quantize.write_int8_scheme`).
 
-A refused check keeps nothing (the files are staged as in :mod:`deepfusenet.export.exporter`).
+The files are staged as in :mod:`deepfusenet.export.exporter`: a float32 file that differs from
+Keras keeps nothing; a refused int8 copy (:class:`~deepfusenet.export.exporter.CopyRefused`)
+still writes the verified float32 file.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from keras import layers
 
 from deepfusenet.export import exporter, onnx_export, quantize
 from deepfusenet.export.run_metadata import segmenter_info_from_run
-from deepfusenet.runtime import onnx_metadata, parity_pairs
+from deepfusenet.runtime import hardware, onnx_metadata, parity_pairs
 from deepfusenet.runtime.dense_inference import vegetation_of
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from deepfusenet.training.run_info import RunInfo
@@ -356,7 +361,9 @@ def export_segmenter(
     ------
     deepfusenet.export.exporter.VerificationError
         float32 differs from Keras by more than ``options.tolerance`` on a frame, or the int8 copy
-        fails :func:`int8_decision` (the staged files are removed).
+        fails :func:`int8_decision`: then :class:`~deepfusenet.export.exporter.CopyRefused`, whose
+        ``kept`` is the verified float32 file (the caller writes it); otherwise the staged files
+        are removed.
     ValueError
         Not a segmenter, run.json without ``segment_threshold``, a bad split.
     """
@@ -408,7 +415,12 @@ def export_segmenter(
         source = f"{len(chosen)} of the {samples.source}"
         exporter.store_parity_pairs(proto, fp32_temp, chosen, outputs, source, log)
         if options.quantize == "int8":
-            staged.append(_export_int8(fp32_temp, fp32, info, samples, options, log))
+            try:
+                staged.append(_export_int8(fp32_temp, fp32, info, samples, options, log))
+            except exporter.CopyRefused as error:
+                raise exporter.CopyRefused(str(error), staged) from error
+    except exporter.CopyRefused:
+        raise  # the verified float32 file stays staged: run_export writes it
     except BaseException:
         for item in staged:
             item.temp.unlink(missing_ok=True)
@@ -425,24 +437,27 @@ def _export_int8(
     log: Callable[[str], None],
 ) -> exporter.Staged:
     if samples.calibration is None:
-        raise exporter.VerificationError(
+        raise exporter.CopyRefused(
             f"int8 needs training crops of the run's scenes to calibrate on: "
-            f"{samples.calibration_source}; nothing kept"
+            f"{samples.calibration_source}"
         )
     out = options.out.with_suffix(".int8.onnx")
     temp = exporter._temp_path(out)
-    log(f"int8: calibrating on {samples.calibration_source}")
-    quantize.quantize_int8(fp32_temp, temp, samples.calibration, keep_float=SEGMENTER_KEEP_FLOAT)
+    scheme = options.int8_scheme
+    log(f"int8 ({scheme} scheme): calibrating on {samples.calibration_source}")
+    quantize.quantize_int8(
+        fp32_temp, temp, samples.calibration, keep_float=SEGMENTER_KEEP_FLOAT, scheme=scheme
+    )
     try:
         int8 = onnx_probabilities(temp, samples.frames, info)
         decision = int8_decision(fp32, int8, samples.truths, info.threshold)
         line = f"int8 ONNX vs fp32 ONNX on {samples.source}: {decision.describe()}"
         log(line)
+        cpu = hardware.read_cpu()
+        note = quantize.int8_scheme_note(scheme, cpu)
+        log(f"  {note}")
         if not decision.accepted:
-            raise exporter.VerificationError(
-                f"int8 segmenter refused ({decision.reason}); nothing kept (calibrate on more "
-                "crops with --calibration-pairs, or deploy the float32 model)"
-            )
+            raise exporter.CopyRefused(f"int8 segmenter refused ({decision.reason}; {note})")
         proto = onnx.load(str(temp))
         facts = {
             "calibration": samples.calibration_source,
@@ -452,6 +467,7 @@ def _export_int8(
         onnx_metadata.write_metadata(
             proto, replace(info, precision="int8-qdq", extra={**info.extra, **facts})
         )
+        quantize.write_int8_scheme(proto, scheme, cpu)
         onnx.save(proto, str(temp))
     except BaseException:
         temp.unlink(missing_ok=True)

@@ -42,6 +42,7 @@ def test_options_default_to_the_documented_values(tmp_path):
     options = exporter.ExportOptions(model=tmp_path / "m.keras", out=tmp_path / "m.onnx")
     assert (options.tolerance, options.min_agreement) == (1e-4, 0.99)
     assert (options.verify_pairs, options.calibration_pairs, options.speed_batch) == (32, 32, 8)
+    assert options.int8_scheme == "portable"  # 7-bit weights: safe on every x86-64 CPU
 
 
 def test_a_classifier_export_stores_its_pairs_and_the_int8_copy_carries_the_fp32_outputs(

@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import onnx
 import pytest
 
 from deepfusenet.export import exporter, segmenter_export
-from deepfusenet.export.exporter import ExportOptions, VerificationError
+from deepfusenet.export.exporter import CopyRefused, ExportOptions, VerificationError
 from deepfusenet.export.segmenter_export import MAX_IOU_DROP, int8_decision
 from deepfusenet.runtime.onnx_metadata import read_metadata
 
@@ -98,14 +99,66 @@ def test_export_refuses_a_run_without_a_threshold(tiny_segmenter, tmp_path, monk
     assert not list(tmp_path.iterdir())
 
 
-def test_int8_without_the_runs_scenes_is_refused_and_nothing_kept(
+def test_int8_without_the_runs_scenes_is_refused_and_the_fp32_file_kept(
     tiny_segmenter, tmp_path, monkeypatch
 ):
     _run_json(tiny_segmenter.parent, segment_threshold=0.5)
     out = tmp_path / "segmenter.onnx"
-    with pytest.raises(VerificationError, match="int8 needs training crops"):
+    with pytest.raises(CopyRefused, match="int8 needs training crops.*float32 file is still"):
         exporter.run_export(ExportOptions(model=tiny_segmenter, out=out, quantize="int8"))
-    assert not list(tmp_path.iterdir())
+    assert [p.name for p in tmp_path.iterdir()] == ["segmenter.onnx"]
+    assert read_metadata(out).precision == "fp32"
+
+
+AVX2_CPU = "model name\t: Fake EPYC\nflags\t\t: fpu sse2 avx2 fma\n"
+
+
+@pytest.mark.parametrize("accepted", [True, False], ids=["accepted", "refused"])
+def test_the_segmenter_int8_gate_names_the_cpu_and_keeps_fp32_when_refused(
+    tiny_segmenter, tmp_path, monkeypatch, capsys, accepted
+):
+    # generated frames with masks and crops, a faked CPU and a faked verdict: the gate's decision
+    # and message are tested, not this machine's int8 kernels
+    from deepfusenet.runtime import hardware
+
+    _run_json(tiny_segmenter.parent, segment_threshold=0.5)
+    (tmp_path / "cpuinfo").write_text(AVX2_CPU)
+    monkeypatch.setenv(hardware.CPUINFO_ENV, str(tmp_path / "cpuinfo"))
+    rng = np.random.default_rng(0)
+    frames = [{n: rng.uniform(0, 255, (1, 40, 48, 3)).astype(np.float32)
+               for n in ("visual", "thermal")}]  # fmt: skip
+    crops = {
+        n: rng.uniform(0, 255, (4, 32, 32, 3)).astype(np.float32) for n in ("visual", "thermal")
+    }
+    samples = segmenter_export.SegmentSamples(
+        frames, [rng.random((40, 48)) > 0.5], "1 test frame", crops, "4 crops"
+    )
+    monkeypatch.setattr(segmenter_export, "collect_segment_samples", lambda *a, **k: samples)
+    verdict = segmenter_export.Int8Decision(1920, 0.9, 0.5, 0.4, accepted, "" if accepted else "x")
+    monkeypatch.setattr(segmenter_export, "int8_decision", lambda *a, **k: verdict)
+    out = tmp_path / "out" / "segmenter.onnx"
+    out.parent.mkdir()
+    options = ExportOptions(model=tiny_segmenter, out=out, quantize="int8", int8_scheme="vnni")
+    line = hardware.read_cpu().line()
+    if accepted:
+        assert exporter.run_export(options) == [out, out.with_suffix(".int8.onnx")]
+        props = {
+            p.key: p.value for p in onnx.load(str(out.with_suffix(".int8.onnx"))).metadata_props
+        }
+        assert props["deepfusenet.int8_scheme"] == "vnni"
+        assert props["deepfusenet.int8_checked_on"] == line
+        assert read_metadata(out.with_suffix(".int8.onnx")).precision == "int8-qdq"
+    else:
+        with pytest.raises(CopyRefused) as refused:
+            exporter.run_export(options)
+        message = str(refused.value)
+        assert message.startswith("int8 segmenter refused (x; int8 scheme vnni") and line in message
+        assert "lacks VNNI/AMX (missing: avx512_vnni, avx_vnni, amx_int8)" in message
+        assert f"the verified float32 file is still written ({out})" in message
+        assert "--int8-scheme portable" in message
+        assert [p.name for p in out.parent.iterdir()] == ["segmenter.onnx"]
+    assert f"measured on this CPU: {line}" in capsys.readouterr().out
+    assert read_metadata(out).precision == "fp32"
 
 
 def test_parity_beyond_tolerance_keeps_nothing(tiny_segmenter, tmp_path, monkeypatch):
