@@ -1,10 +1,13 @@
 """Benchmark: the exported two-stream VGG16 DeepFuseNet on this CPU (ratios measured in one run).
 
     python tests/bench/bench_export.py [--image-size 224] [--test-per-class 16] [--keep DIR]
+                                       [--int8-scheme portable|vnni]
 
 Prints, at batch 1 and 8:
 - onnxruntime float32 vs Keras float32 pairs/s (target >= 2x);
-- static QDQ int8 (per-channel) vs onnxruntime float32 pairs/s (target >= 3x) with its top-1
+- static QDQ int8 (per-channel, ``--int8-scheme``: portable 7-bit weights by default, vnni
+  full-range; the CPU line is printed beside it) vs onnxruntime float32 pairs/s (target >= 3x)
+  with its top-1
   agreement with float32 and accuracy on the test split of a generated plants18 sample
   (target >= 99 % agreement);
 - the robot runtime's end-to-end frames/s on a 640x480 O-D donut pair (read + unwrap to
@@ -49,7 +52,7 @@ from deepfusenet.models.fusion import (  # noqa: E402
     stream_embedding_name,
 )
 from deepfusenet.models.model_io import saved_layer  # noqa: E402
-from deepfusenet.runtime import onnx_metadata  # noqa: E402
+from deepfusenet.runtime import hardware, onnx_metadata  # noqa: E402
 from deepfusenet.runtime.vegetation_runtime import Unwrapper, VegetationRuntime, process_frames  # noqa: E402
 from plants18.generate import generate_sample  # noqa: E402
 from preprocessing.image_io import THERMAL_NORMALISATION  # noqa: E402
@@ -144,6 +147,9 @@ def main() -> None:
     parser.add_argument("--min-seconds", type=float, default=3.0)
     parser.add_argument("--frames", type=int, default=3)
     parser.add_argument("--keep", type=Path, help="keep the exported files in this folder")
+    parser.add_argument(
+        "--int8-scheme", choices=quantize.INT8_SCHEMES, default=quantize.DEFAULT_INT8_SCHEME
+    )
     args = parser.parse_args()
     keras.utils.set_random_seed(0)
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench_export_"))
@@ -196,8 +202,12 @@ def main() -> None:
     print(f"export: tf2onnx conversion in {time.perf_counter() - tick:.1f} s")
     tick = time.perf_counter()
     int8_path = work / "deepfusenet.int8.onnx"
-    quantize.quantize_int8(fp32_path, int8_path, calibration)
-    print(f"int8: static QDQ per-channel quantisation in {time.perf_counter() - tick:.1f} s")
+    quantize.quantize_int8(fp32_path, int8_path, calibration, scheme=args.int8_scheme)
+    print(
+        f"int8 ({args.int8_scheme} scheme): static QDQ per-channel quantisation in "
+        f"{time.perf_counter() - tick:.1f} s; "
+        f"{quantize.int8_scheme_note(args.int8_scheme, hardware.read_cpu())}"
+    )
 
     fp32 = quantize.load_session(fp32_path)
     int8 = quantize.load_session(int8_path)
