@@ -5,22 +5,30 @@
 :class:`~deepfusenet.runtime.vegetation_runtime.VegetationRuntime` and
 :class:`~deepfusenet.runtime.dense_inference.DenseRuntime` run on either engine unchanged.
 
-``auto`` tries OpenVINO fp32 first where it is installed (``pip install ".[openvino]"``) and the
-CPU has native bf16 or int8 matrix units (``/proc/cpuinfo`` flags :data:`MATRIX_UNIT_FLAGS`);
-bf16 only when asked for (``precision="bf16"``). Any engine other than onnxruntime is checked
-against onnxruntime fp32 before it is trusted: on the pairs the export stored in the file
-(:mod:`deepfusenet.runtime.parity_pairs`, checked when the engine opens), or, in a file exported
-before they were stored, on its first ``run`` against onnxruntime on the same file and inputs.
-The bar is top-1 agreement >= :data:`MIN_TOP1_AGREEMENT` for classifiers, pixel agreement >=
-:data:`MIN_PIXEL_AGREEMENT` (at the segmenter's operating threshold) for a dense segmenter. An
-explicit choice that misses the bar raises ValueError naming engine and precision; ``auto`` falls
-back to onnxruntime. Every way ``auto`` ends on onnxruntime (OpenVINO absent, no matrix units,
-OpenVINO cannot compile the file, parity missed) prints one line on stderr and is recorded in
+Every session is checked before it runs. Where the file stores parity pairs
+(:mod:`deepfusenet.runtime.parity_pairs`: onnxruntime fp32 outputs on a few test pairs / frames),
+every engine and precision, onnxruntime fp32 and onnxruntime int8 included, is checked on them
+when it opens (:attr:`EngineReport.parity_s` is what that costs). In a file exported before they
+were stored, a session other than the reference (onnxruntime on an fp32 file) is checked on its
+first ``run`` against onnxruntime fp32 of the same file, or of the fp32 file beside an int8 one
+(``X.int8.onnx`` -> ``X.onnx``, :func:`fp32_sibling`). The bar is top-1 agreement >=
+:data:`MIN_TOP1_AGREEMENT` for classifiers, pixel agreement >= :data:`MIN_PIXEL_AGREEMENT` (at
+the segmenter's operating threshold) for a dense segmenter.
+
+An explicit choice (``--engine onnxruntime`` / ``openvino``) that misses the bar raises
+ValueError naming engine, precision and, for an int8 file, the int8 features this CPU lacks
+(:func:`miss_advice`: without VNNI / AMX, u8 x s8 kernels saturate on full-range weights), so a
+runtime fed such a file never writes a mask from it. ``auto`` measures the candidates that make
+sense on this CPU and runs the fastest that passes (:mod:`deepfusenet.runtime.auto_engine`); every
+way it ends elsewhere than asked (the int8 file refused for the fp32 one beside it, OpenVINO
+absent or not compiling, a candidate refused) prints one line on stderr and is recorded in
 :attr:`EngineReport.fallback`: never a silent fallback.
 
 An int8 export (QDQ, ``deepfusenet.precision`` ``int8-qdq``) runs in int8 on both engines: its
 engine precision is reported as ``int8`` (``int8+bf16`` when OpenVINO's bf16 hint also applies to
-its float parts). Its stored outputs are the fp32 file's, so its check is int8 against fp32.
+its float parts). Its stored outputs are the fp32 file's, so its check is int8 against fp32. Its
+``deepfusenet.int8_scheme`` (``portable``: 7-bit weights, safe anywhere; ``vnni``: full range, for
+VNNI / AMX CPUs only; absent in older files) words the messages.
 
 Neither engine is imported at import time; nothing here imports TensorFlow.
 """
@@ -44,6 +52,10 @@ MATRIX_UNIT_FLAGS = ("amx_bf16", "avx512_bf16", "amx_int8", "avx512_vnni")
 MIN_TOP1_AGREEMENT = 0.99
 MIN_PIXEL_AGREEMENT = 0.995
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "deepfusenet" / "openvino"
+#: the int8 export's metadata key: ``portable`` (7-bit weights) or ``vnni`` (full range)
+INT8_SCHEME_KEY = "deepfusenet.int8_scheme"
+#: how an int8 export's file name ends beside its fp32 file (``seg.int8.onnx`` / ``seg.onnx``)
+INT8_SUFFIX = ".int8.onnx"
 _OPENVINO_HINT = {"fp32": "f32", "bf16": "bf16"}
 
 
@@ -63,6 +75,8 @@ class EngineReport:
     fallback : the line saying why ``auto`` runs onnxruntime (it was printed too), or None
     parity_s : seconds the parity check took (the stored pairs' is part of a robot's start-up),
         or None when none ran (yet)
+    file : the ``.onnx`` file running (``auto`` may run the fp32 file beside an int8 one)
+    auto : ``auto``'s decision and figures (:mod:`deepfusenet.runtime.auto_engine`), or None
     """
 
     engine: str
@@ -73,6 +87,8 @@ class EngineReport:
     parity: str | None = None
     fallback: str | None = None
     parity_s: float | None = None
+    file: str | None = None
+    auto: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``timing.json`` summary keys (``docs/formats.md``)."""
@@ -86,6 +102,8 @@ class EngineReport:
             "engine_parity": values["parity"],
             "engine_parity_s": values["parity_s"],
             "engine_fallback": values["fallback"],
+            "engine_file": values["file"],
+            "engine_auto": values["auto"],
         }
 
 
@@ -105,15 +123,22 @@ def resolve_engine(
     *,
     flags: set[str] | None = None,
     have_openvino: bool | None = None,
-) -> tuple[str, str, str]:
+) -> tuple[str, str | None, str]:
     """The ``(engine, precision, reason)`` that ``engine`` / ``precision`` ask for on this machine.
 
     Parameters
     ----------
     engine : one of :data:`ENGINES`
     precision : one of :data:`PRECISIONS`, or None for the engine's default (onnxruntime fp32;
-        ``auto``: fp32 first; ``openvino``: bf16 on a CPU with bf16 units, else fp32)
+        ``openvino``: bf16 on a CPU with bf16 units, else fp32; ``auto``: None, its candidates
+        decide, :func:`deepfusenet.runtime.auto_engine.candidates`)
     flags, have_openvino : the CPU flags and OpenVINO presence (default: this machine's)
+
+    Returns
+    -------
+    engine : ``"onnxruntime"``, ``"openvino"`` or ``"auto"`` (measured when the file opens)
+    precision : ``"fp32"`` / ``"bf16"``, or for ``auto`` the precision asked for (None: any)
+    reason : ``"requested"``, or for ``auto`` what it will do
 
     Raises
     ------
@@ -126,38 +151,94 @@ def resolve_engine(
         raise ValueError(
             f"--engine-precision {precision!r}: expected one of {', '.join(PRECISIONS)}"
         )
-    flags = cpu_flags() if flags is None else flags
-    have_openvino = openvino_installed() if have_openvino is None else have_openvino
-    units = sorted(set(MATRIX_UNIT_FLAGS) & flags)
     if engine == "auto":
-        if not have_openvino:
-            engine, reason = (
-                "onnxruntime",
-                "auto: openvino is not installed (pip install '.[openvino]')",
-            )
-        elif not units:
-            engine, reason = "onnxruntime", "auto: the CPU has no bf16/int8 matrix units"
-        else:
-            engine, reason = "openvino", f"auto: openvino installed, CPU has {', '.join(units)}"
-            precision = precision or "fp32"
-        if engine == "onnxruntime" and precision == "bf16":
-            reason += "; bf16 needs openvino, running fp32"
-            precision = "fp32"
-    else:
-        reason = "requested"
+        return "auto", precision, "auto: the fastest engine that passes, measured on this CPU"
     if engine == "onnxruntime":
         if precision == "bf16":
             raise ValueError(
                 "--engine onnxruntime runs fp32 only; use --engine openvino for bf16 "
                 "(an int8 export is chosen by its file, not by --engine-precision)"
             )
-        return "onnxruntime", "fp32", reason
+        return "onnxruntime", "fp32", "requested"
+    have_openvino = openvino_installed() if have_openvino is None else have_openvino
     if not have_openvino:
         raise ValueError("--engine openvino: openvino is not installed; pip install '.[openvino]'")
     if precision is None:
-        bf16_units = {"amx_bf16", "avx512_bf16"} & flags
-        precision = "bf16" if bf16_units else "fp32"
-    return "openvino", precision, reason
+        flags = cpu_flags() if flags is None else flags
+        precision = "bf16" if set(hardware.BF16_FLAGS) & flags else "fp32"
+    return "openvino", precision, "requested"
+
+
+def fp32_sibling(path: str | Path) -> Path | None:
+    """The fp32 file an int8 export ``X.int8.onnx`` was made from, ``X.onnx`` (whether or not it
+    exists); None for a name not ending in :data:`INT8_SUFFIX`."""
+    path = Path(path)
+    if not path.name.endswith(INT8_SUFFIX):
+        return None
+    return path.with_name(path.name[: -len(INT8_SUFFIX)] + ".onnx")
+
+
+def int8_sibling(path: str | Path) -> Path:
+    """The int8 export's name beside the fp32 file ``X.onnx``: ``X.int8.onnx``."""
+    path = Path(path)
+    stem = path.name[: -len(".onnx")] if path.name.endswith(".onnx") else path.name
+    return path.with_name(stem + INT8_SUFFIX)
+
+
+def int8_scheme(props: dict[str, str]) -> str | None:
+    """The int8 export's scheme (``"portable"`` or ``"vnni"``), None in files from before it was
+    recorded."""
+    return props.get(INT8_SCHEME_KEY)
+
+
+def miss_advice(
+    engine_precision: str, path: str | Path, props: dict[str, str], cpu: Any = None
+) -> str:
+    """Why a session computing in ``engine_precision`` may miss its stored pairs on this CPU, and
+    what to do instead: the text a refusal (and ``auto``'s fallback line) ends with.
+
+    Parameters
+    ----------
+    engine_precision : as :func:`engine_precision_of` (``fp32``, ``bf16``, ``int8``, ``int8+bf16``)
+    path : the ``.onnx`` file that missed
+    props : its metadata (``deepfusenet.int8_scheme`` words the int8 case)
+    cpu : :class:`deepfusenet.runtime.hardware.Cpu` (default: this machine's)
+    """
+    cpu = hardware.read_cpu() if cpu is None else cpu
+    if engine_precision.startswith("int8"):
+        sibling = fp32_sibling(path)
+        fp32 = f"the fp32 file {sibling}" if sibling else "the fp32 export (export.py's --out file)"
+        scheme = int8_scheme(props)
+        lacking = ", ".join(cpu.missing(hardware.INT8_DOT_FLAGS))
+        if not cpu.int8_dot and scheme != "portable":
+            written = {
+                "vnni": "its int8 scheme is 'vnni': full-range weights, for VNNI/AMX CPUs only",
+                None: "a file without deepfusenet.int8_scheme may hold full-range weights",
+            }[scheme]
+            return (
+                f"this CPU ({cpu.model}) lacks {lacking}: int8 u8 x s8 kernels saturate without "
+                f"them ({written}); use {fp32}, --engine auto, or re-export with "
+                "--int8-scheme portable"
+            )
+        if not cpu.int8_dot:
+            return (
+                f"this CPU ({cpu.model}) lacks {lacking}, but the file's int8 scheme is 'portable' "
+                f"(7-bit weights), so saturation is not the cause: the int8 copy loses too much "
+                f"on this engine; use {fp32} or --engine auto"
+            )
+        return (
+            f"this CPU ({cpu.model}) has int8 dot products, so the int8 copy itself loses too "
+            f"much here; use {fp32} or --engine auto"
+        )
+    if "bf16" in engine_precision:
+        lacking = cpu.missing(hardware.BF16_FLAGS)
+        why = "" if cpu.bf16_units else f"this CPU ({cpu.model}) lacks {', '.join(lacking)}; "
+        return f"{why}use --engine-precision fp32, --engine onnxruntime or --engine auto"
+    return (
+        f"onnxruntime fp32 of {path} should reproduce the outputs export.py stored in it; if it "
+        "does not either, the file was altered or its export is broken: re-export it; else use "
+        "--engine onnxruntime or --engine auto"
+    )
 
 
 class _Input:
@@ -293,20 +374,85 @@ def operating_threshold(props: dict[str, str]) -> float:
     return float(props.get(PREFIX + "threshold", 0.5))
 
 
-class ParityCheckedSession:
-    """A candidate session trusted only once it agrees with onnxruntime fp32.
+@dataclass(frozen=True)
+class Verdict:
+    """A session's agreement with the stored (or reference) outputs.
 
-    :meth:`check_stored` compares it with the outputs the export stored (called by
-    :func:`open_engine` when the file has them); otherwise its first :meth:`run` is compared with
-    onnxruntime on the same file and feeds.
+    Attributes
+    ----------
+    share : share of decisions agreeing, in [0, 1]
+    kind : ``"top-1"`` or ``"pixel"`` (:func:`agreement`)
+    largest : max |diff| over the outputs compared
+    compared : what it was compared with (``"vs onnxruntime fp32 on ..."``)
+    seconds : how long the comparison took
+    """
+
+    share: float
+    kind: str
+    largest: float
+    compared: str
+    seconds: float
+
+    @property
+    def bar(self) -> float:
+        return min_agreement(self.kind)
+
+    @property
+    def passed(self) -> bool:
+        return self.share >= self.bar
+
+    def line(self, name: str) -> str:
+        """The parity line of the session ``name`` (e.g. ``"openvino bf16"``)."""
+        return (
+            f"{name} {self.compared}: {self.kind} agreement {self.share:.2%} (bar {self.bar:.1%}), "
+            f"max |diff| {self.largest:.3g}"
+        )
+
+
+def check_pairs(session: Any, pairs: Any, threshold: float = 0.5) -> Verdict:
+    """Run ``session`` on the stored pairs and compare its first output with the stored ones.
 
     Parameters
     ----------
-    candidate : the session to check (:class:`OpenVinoSession`)
-    path : the ``.onnx`` file, loaded in onnxruntime for the reference (and any fallback)
+    session : anything with ``run(None, feeds)``
+    pairs : :class:`deepfusenet.runtime.parity_pairs.StoredPairs`
+    threshold : a dense map's operating threshold (:func:`operating_threshold`)
+    """
+    started = time.perf_counter()
+    agreeing = compared = 0.0
+    largest = 0.0
+    kind = "top-1"
+    for feeds, reference in zip(pairs.feeds, pairs.outputs, strict=True):
+        (output,) = session.run(None, feeds)[:1]
+        share, kind = agreement(reference, output, threshold)
+        count = decision_count(reference)
+        agreeing += share * count
+        compared += count
+        if np.shape(reference) == np.shape(output):
+            largest = max(largest, float(np.abs(reference - output).max()))
+    where = f"the {int(compared)} {kind} decisions of the export's stored pairs ({pairs.source})"
+    seconds = round(time.perf_counter() - started, 4)
+    return Verdict(agreeing / compared, kind, largest, f"vs onnxruntime fp32 on {where}", seconds)
+
+
+class ParityCheckedSession:
+    """A session trusted only once it agrees with onnxruntime fp32.
+
+    :meth:`check_stored` compares it with the outputs the export stored (called by
+    :func:`open_engine` when the file has them); otherwise its first :meth:`run` is compared with
+    onnxruntime on ``reference_path`` (the same file, or the fp32 file beside an int8 one) and
+    the same feeds.
+
+    Parameters
+    ----------
+    candidate : the session to check (:class:`OpenVinoSession` or an onnxruntime session)
+    path : the ``.onnx`` file the candidate runs
     report : the :class:`EngineReport`, updated with the parity line (and any fallback)
-    fall_back : on a miss, run onnxruntime from then on (``auto``) instead of raising
+    fall_back : on a miss, run onnxruntime of ``reference_path`` from then on (``auto``) instead
+        of raising
     threads : onnxruntime threads of the reference
+    reference_path : the file whose onnxruntime outputs a first-run check compares with
+        (default ``path``)
 
     Attributes
     ----------
@@ -323,14 +469,17 @@ class ParityCheckedSession:
         *,
         fall_back: bool,
         threads: int | None = None,
+        reference_path: Path | None = None,
     ) -> None:
         self.active = candidate
         self.path = Path(path)
+        self.reference_path = Path(reference_path) if reference_path is not None else self.path
         self.report = report
         self.fall_back = fall_back
         self.threads = threads
         self.checked = False
-        self.threshold = operating_threshold(candidate.get_modelmeta().custom_metadata_map)
+        self.props = dict(candidate.get_modelmeta().custom_metadata_map)
+        self.threshold = operating_threshold(self.props)
 
     def get_modelmeta(self) -> Any:
         return self.active.get_modelmeta()
@@ -348,24 +497,12 @@ class ParityCheckedSession:
         Raises
         ------
         ValueError
-            The candidate misses the bar and may not fall back (names engine and precision).
+            The candidate misses the bar and may not fall back (names engine, precision and what
+            this CPU lacks, :func:`miss_advice`).
         """
-        started = time.perf_counter()
-        agreeing = compared = 0
-        largest = 0.0
-        kind = "top-1"
-        for feeds, reference in zip(pairs.feeds, pairs.outputs, strict=True):
-            (output,) = self.active.run(None, feeds)[:1]
-            share, kind = agreement(reference, output, self.threshold)
-            count = decision_count(reference)
-            agreeing += share * count
-            compared += count
-            if np.shape(reference) == np.shape(output):
-                largest = max(largest, float(np.abs(reference - output).max()))
-        share = agreeing / compared
-        where = f"the {compared} {kind} decisions of the export's stored pairs ({pairs.source})"
-        self.report.parity_s = round(time.perf_counter() - started, 4)
-        self._judge(share, kind, largest, f"vs onnxruntime fp32 on {where}")
+        verdict = check_pairs(self.active, pairs, self.threshold)
+        self.report.parity_s = verdict.seconds
+        self._judge(verdict)
 
     def run(self, output_names: list[str] | None, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         outputs = self.active.run(output_names, feeds)
@@ -374,54 +511,82 @@ class ParityCheckedSession:
         from deepfusenet.runtime.onnx_metadata import load_session
 
         started = time.perf_counter()
-        reference_session = load_session(self.path, threads=self.threads)
+        reference_session = load_session(self.reference_path, threads=self.threads)
         reference = reference_session.run(output_names, feeds)
-        self.report.parity_s = round(time.perf_counter() - started, 4)
         share, kind = agreement(reference[0], outputs[0], self.threshold)
         same_shape = np.shape(reference[0]) == np.shape(outputs[0])
         largest = float(np.abs(reference[0] - outputs[0]).max()) if same_shape else float("nan")
-        what = engine_precision_of(self.get_modelmeta().custom_metadata_map, "fp32")
+        props = reference_session.get_modelmeta().custom_metadata_map
+        what = engine_precision_of(props, "fp32")
         where = "the first input (the file stores no parity pairs: an export from before they were)"
-        accepted = self._judge(
-            share, kind, largest, f"vs onnxruntime {what} on {where}", reference_session
-        )
+        if self.reference_path != self.path:
+            where += f" of {self.reference_path}"
+        seconds = round(time.perf_counter() - started, 4)
+        self.report.parity_s = seconds
+        verdict = Verdict(share, kind, largest, f"vs onnxruntime {what} on {where}", seconds)
+        accepted = self._judge(verdict, reference_session)
         return outputs if accepted else reference
 
-    def _judge(
-        self, share: float, kind: str, largest: float, compared: str, reference: Any = None
-    ) -> bool:
+    def _judge(self, verdict: Verdict, reference: Any = None) -> bool:
         """Record the verdict; on a miss raise, or (``fall_back``) switch to onnxruntime."""
         self.checked = True
-        bar = min_agreement(kind)
         name = f"{self.report.engine} {self.report.engine_precision}"
-        line = (
-            f"{name} {compared}: {kind} agreement {share:.2%} (bar {bar:.1%}), "
-            f"max |diff| {largest:.3g}"
-        )
+        line = verdict.line(name)
         self.report.parity = line
-        if share >= bar:
+        if verdict.passed:
             print(f"engine parity: {line}", file=sys.stderr)
             return True
+        advice = miss_advice(self.report.engine_precision, self.path, self.props)
         if not self.fall_back:
             precision = self.report.engine_precision
             chosen = f"--engine {self.report.engine} --engine-precision {precision}"
             if precision.startswith("int8"):
                 chosen = f"--engine {self.report.engine} on the int8 export {self.path}"
-            raise ValueError(
-                f"{chosen} misses its parity bar: {line}; use --engine-precision fp32, the fp32 "
-                "export or --engine onnxruntime"
-            )
+            raise ValueError(f"{chosen} misses its parity bar: {line}; {advice}")
         from deepfusenet.runtime.onnx_metadata import load_session
 
-        self.active = reference or load_session(self.path, threads=self.threads)
+        self.active = reference or load_session(self.reference_path, threads=self.threads)
         props = self.active.get_modelmeta().custom_metadata_map
         fallback_precision = engine_precision_of(props, "fp32")
+        on = "" if self.reference_path == self.path else f" on {self.reference_path}"
         self.report.fallback = (
-            f"{name} refused ({line}); falling back to onnxruntime {fallback_precision}"
+            f"{name} refused ({line}; {advice}); falling back to onnxruntime "
+            f"{fallback_precision}{on}"
         )
         print(f"engine: {self.report.fallback}", file=sys.stderr)
         self.report.engine, self.report.engine_precision = "onnxruntime", fallback_precision
+        self.report.file = str(self.reference_path)
         return False
+
+
+def open_session(
+    engine: str,
+    precision: str,
+    path: str | Path,
+    *,
+    threads: int | None = None,
+    cache_dir: str | Path | None = None,
+) -> Any:
+    """The bare session of ``path`` on ``engine`` (``onnxruntime`` or ``openvino``) at
+    ``precision`` (OpenVINO's hint), unchecked.
+
+    Raises
+    ------
+    ValueError
+        The file is missing or does not load / compile (naming it).
+    """
+    from deepfusenet.runtime.onnx_metadata import load_session
+
+    if engine == "openvino":
+        return OpenVinoSession(path, precision, threads=threads, cache_dir=cache_dir)
+    return load_session(path, threads=threads)
+
+
+def reference_for(path: str | Path, props: dict[str, str]) -> Path:
+    """What a first-run check compares ``path`` with: the fp32 file beside an int8 export where
+    it exists, else the file itself."""
+    sibling = fp32_sibling(path) if int8_file(props) else None
+    return sibling if sibling is not None and sibling.is_file() else Path(path)
 
 
 def open_engine(
@@ -432,53 +597,59 @@ def open_engine(
     threads: int | None = None,
     cache_dir: str | Path | None = None,
 ) -> tuple[Any, EngineReport]:
-    """A session of ``path`` on the engine ``engine`` / ``precision`` resolve to, and its report.
+    """A checked session of ``path`` on the engine ``engine`` / ``precision`` ask for, and its
+    report.
 
-    The session has ``get_modelmeta``, ``get_inputs`` and ``run`` as ``onnxruntime``'s. A
-    candidate engine is checked here on the pairs the file stores (module docstring), so a refusal
-    comes before the first frame; ``startup_s`` covers loading (and compiling) only.
+    The session has ``get_modelmeta``, ``get_inputs`` and ``run`` as ``onnxruntime``'s. It is
+    checked here on the pairs the file stores (module docstring), so a refusal comes before the
+    first frame; ``startup_s`` covers loading (and compiling) only, ``parity_s`` the check.
+    ``auto`` measures its candidates (or reuses the decision cached for this file and CPU) in
+    :func:`deepfusenet.runtime.auto_engine.open_auto`.
 
     Raises
     ------
     ValueError
         As :func:`resolve_engine`; the file is missing or does not load; an explicit engine that
-        misses its parity bar on the stored pairs.
+        misses its parity bar on the stored pairs (naming what this CPU lacks); ``auto`` on an int8
+        file none of whose candidates passes and without its fp32 file beside it.
     """
     from deepfusenet.runtime import parity_pairs
-    from deepfusenet.runtime.onnx_metadata import load_session
 
     chosen, chosen_precision, reason = resolve_engine(engine, precision)
-    fallback = None
+    if chosen == "auto":
+        from deepfusenet.runtime import auto_engine
+
+        return auto_engine.open_auto(
+            Path(path), precision=chosen_precision, threads=threads, cache_dir=cache_dir
+        )
     start = time.perf_counter()
-    if chosen == "openvino":
-        try:
-            session: Any = OpenVinoSession(
-                path, chosen_precision, threads=threads, cache_dir=cache_dir
-            )
-        except ValueError as error:
-            if engine != "auto" or not Path(path).is_file():
-                raise
-            fallback = f"openvino {chosen_precision} did not open ({error})"
-            chosen, chosen_precision = "onnxruntime", "fp32"
-    if chosen == "onnxruntime":
-        session = load_session(path, threads=threads)
+    session = open_session(chosen, chosen_precision, path, threads=threads, cache_dir=cache_dir)
     startup = round(time.perf_counter() - start, 4)
     props = session.get_modelmeta().custom_metadata_map
     report = EngineReport(
-        chosen, engine_precision_of(props, chosen_precision), startup, reason, requested=engine
+        chosen,
+        engine_precision_of(props, chosen_precision),
+        startup,
+        reason,
+        requested=engine,
+        file=str(path),
     )
-    if engine == "auto" and chosen == "onnxruntime":
-        why = fallback or reason
-        report.fallback = f"{why}; running onnxruntime {report.engine_precision}"
-        print(f"engine: {report.fallback}", file=sys.stderr)
-    if chosen != "onnxruntime":
-        session = ParityCheckedSession(
-            session, Path(path), report, fall_back=engine == "auto", threads=threads
-        )
-        stored = parity_pairs.stored_pairs(props, source=str(path))
-        if stored is not None:
-            session.check_stored(stored)
-    return session, report
+    stored = parity_pairs.stored_pairs(props, source=str(path))
+    reference = reference_for(path, props)
+    if stored is None and chosen == "onnxruntime" and reference == Path(path):
+        if int8_file(props):
+            report.parity = (
+                f"unchecked: the int8 file {path} stores no parity pairs and has no fp32 file "
+                f"beside it ({fp32_sibling(path) or 'X.onnx'}); re-export it to have it checked"
+            )
+            print(f"engine parity: {report.parity}", file=sys.stderr)
+        return session, report  # onnxruntime of the file is its own reference
+    checked = ParityCheckedSession(
+        session, Path(path), report, fall_back=False, threads=threads, reference_path=reference
+    )
+    if stored is not None:
+        checked.check_stored(stored)
+    return checked, report
 
 
 def runtime_session(

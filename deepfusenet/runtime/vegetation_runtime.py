@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deepfusenet.runtime import dense_inference, engines, windowed_inference
+from deepfusenet.runtime import dense_inference, engines, hardware, windowed_inference
 from deepfusenet.runtime.onnx_metadata import ModelInfo
 from preprocessing.atomic_io import write_bytes_atomic
 from preprocessing.image_io import read_thermal, read_visual, resize_square
@@ -508,7 +508,8 @@ def write_timings(
     registration: Registration | None = None,
     registration_source: str = "--registration",
 ) -> None:
-    """``timing.json`` (frames + summary, with the registration applied, and its ``source``, or null) and
+    """``timing.json`` (frames + summary, with the registration applied, and its ``source``, or null,
+    and the engine's report; ``hardware``: :meth:`deepfusenet.runtime.hardware.Cpu.block`) and
     ``timing.csv`` (one row per frame), atomically."""
     total = sum(t.total_s for t in timings)
     summary = {
@@ -527,7 +528,11 @@ def write_timings(
     report = getattr(runtime, "engine", None)
     if report is not None:
         summary.update(report.summary())
-    document = {"summary": summary, "frames": [asdict(t) for t in timings]}
+    document = {
+        "summary": summary,
+        "hardware": hardware.read_cpu().block(),
+        "frames": [asdict(t) for t in timings],
+    }
     write_bytes_atomic(out_dir / "timing.json", json.dumps(document, indent=2).encode())
     buffer = io.StringIO()
     fields = list(FrameTiming.__dataclass_fields__)
@@ -612,19 +617,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine",
         choices=engines.ENGINES,
         default="onnxruntime",
-        help="auto: openvino fp32 where installed, the CPU has bf16/int8 matrix units and it "
-        "matches onnxruntime on the export's stored pairs, else onnxruntime (said and recorded)",
+        help="auto: measure onnxruntime (and the int8 / fp32 file beside this one) and, where "
+        "installed, openvino fp32 / bf16 on the export's stored pairs, run the fastest that "
+        "passes; the decision is cached per file and CPU (said and recorded). Every choice is "
+        "checked on the stored pairs; an explicit one that misses is refused",
     )
     engine_group.add_argument(
         "--engine-precision",
         choices=engines.PRECISIONS,
-        help="openvino's inference precision (default: auto fp32, openvino bf16 where the CPU "
-        "has it); parity-checked; an int8 export runs int8 either way",
+        help="openvino's inference precision (default: openvino bf16 where the CPU has bf16 "
+        "units, else fp32; auto: measure bf16 only where the CPU has them, fp32: never, bf16: "
+        "always); parity-checked; an int8 export runs int8 either way",
     )
     engine_group.add_argument(
         "--engine-cache",
         type=Path,
-        help=f"openvino compiled-model cache (default {engines.DEFAULT_CACHE_DIR})",
+        help=f"openvino compiled-model cache (default {engines.DEFAULT_CACHE_DIR}); auto's "
+        "decisions go to its auto_engine/ sub-folder (default ~/.cache/deepfusenet/auto_engine)",
     )
     return parser
 

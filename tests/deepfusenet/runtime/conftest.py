@@ -15,3 +15,13 @@ def frames(tmp_path):
     (tmp_path / "ir").mkdir()
     cv2.imwrite(str(tmp_path / "ir" / "f.png"), thermal)
     return visual, thermal
+
+
+@pytest.fixture(autouse=True)
+def decisions_in_tmp(tmp_path, monkeypatch):
+    """``--engine auto``'s decision cache in the test's folder, never the user's ~/.cache."""
+    from deepfusenet.runtime import engine_decisions
+
+    folder = tmp_path / "auto_engine_decisions"
+    monkeypatch.setattr(engine_decisions, "DEFAULT_DIR", folder)
+    return folder

@@ -17,24 +17,15 @@ VNNI_ONLY = {"avx2", "avx512f", "avx512_vnni"}
 PLAIN = {"fpu", "avx2"}
 
 
-def test_auto_tries_openvino_fp32_first_on_a_matrix_unit_cpu_and_bf16_only_when_asked():
+def test_auto_is_resolved_when_the_file_opens_and_openvino_defaults_to_bf16_on_bf16_units():
     engine, precision, reason = resolve_engine("auto", flags=AMX, have_openvino=True)
-    assert (engine, precision) == ("openvino", "fp32")
-    assert "amx_bf16" in reason
-    assert resolve_engine("auto", "bf16", flags=AMX, have_openvino=True)[:2] == ("openvino", "bf16")
+    assert (engine, precision) == ("auto", None) and "measured on this CPU" in reason
+    assert resolve_engine("auto", "bf16", flags=PLAIN, have_openvino=False)[:2] == ("auto", "bf16")
     assert resolve_engine("openvino", flags=AMX, have_openvino=True)[:2] == ("openvino", "bf16")
-
-
-def test_auto_on_int8_units_only_runs_openvino_fp32():
-    assert resolve_engine("auto", flags=VNNI_ONLY, have_openvino=True)[:2] == ("openvino", "fp32")
-
-
-def test_auto_without_matrix_units_or_openvino_runs_onnxruntime_and_says_why():
-    engine, precision, reason = resolve_engine("auto", flags=PLAIN, have_openvino=True)
-    assert (engine, precision) == ("onnxruntime", "fp32") and "matrix units" in reason
-    engine, precision, reason = resolve_engine("auto", "bf16", flags=AMX, have_openvino=False)
-    assert (engine, precision) == ("onnxruntime", "fp32")
-    assert "not installed" in reason and "running fp32" in reason
+    assert resolve_engine("openvino", flags=VNNI_ONLY, have_openvino=True)[:2] == (
+        "openvino",
+        "fp32",
+    )
 
 
 def test_explicit_choices_and_their_errors():
@@ -203,6 +194,7 @@ def test_auto_falls_back_when_openvino_cannot_compile_the_file(tmp_path, monkeyp
     monkeypatch.setattr(engines, "cpu_flags", lambda: AMX)
     monkeypatch.setattr(engines, "OpenVinoSession", refuse)
     path = write_segmenter(tmp_path / "seg.onnx")
+    _store_pairs(path, np.random.default_rng(5))
     _, report = engines.open_engine(path, engine="auto")
     assert report.engine == "onnxruntime" and "openvino fp32 did not open" in report.fallback
     assert "unsupported op" in capsys.readouterr().err
