@@ -380,8 +380,7 @@ def open_auto(
     figures = "; ".join(result.short() for result in results)
     summary = f"fastest passing of {len(results)} measured on this CPU ({cpu.line()}): {figures}"
     fallback = None
-    given_int8 = engines.int8_file(props)
-    if notes or refused or (given_int8 and not chosen_result.candidate.int8):
+    if notes or refused:
         fallback = f"auto: {'; '.join(notes + refused)}; running {chosen_result.candidate.label}"
     decision = {
         "chosen": chosen_result.candidate.as_dict(),
