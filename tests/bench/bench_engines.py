@@ -27,7 +27,10 @@ each round times ``--repeats`` passes over all frames after one warm-up pass; th
 gives frames/s. Agreement is :func:`deepfusenet.runtime.engines.agreement` against onnxruntime
 fp32 on the same frames (top-1 for a classifier, pixels on the same side of the operating
 threshold for a segmenter), with max |diff|; the ratios are against onnxruntime fp32 and
-onnxruntime int8 of the same run. Not collected by pytest (opt-in benchmark).
+onnxruntime int8 of the same run. It prints the CPU's hardware line first
+(:meth:`deepfusenet.runtime.hardware.Cpu.line`) and, last, what ``--engine auto`` picks for the
+model on this CPU (measured afresh on the stored pairs, every candidate's figures). Not collected
+by pytest (opt-in benchmark).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from deepfusenet.runtime import engines, parity_pairs  # noqa: E402
+from deepfusenet.runtime import engine_decisions, engines, hardware, parity_pairs  # noqa: E402
 from deepfusenet.runtime.onnx_metadata import ModelInfo  # noqa: E402
 
 Feeds = dict[str, np.ndarray]
@@ -171,9 +174,9 @@ def open_timed(engine: str, label: str, path: Path, args) -> tuple[object, float
     return session, time.perf_counter() - started
 
 
-def stored_check(session, path: Path, label: str, stored) -> str:
+def stored_check(session, engine: str, path: Path, label: str, stored) -> str:
     """Run the runtime's open-time check on the file's stored pairs; its verdict line."""
-    report = engines.EngineReport("openvino", label, 0.0, "bench", requested="openvino")
+    report = engines.EngineReport(engine, label, 0.0, "bench", requested=engine)
     checked = engines.ParityCheckedSession(session, path, report, fall_back=False)
     try:
         checked.check_stored(stored)
@@ -240,9 +243,7 @@ def main(argv=None) -> int:
         started = time.perf_counter()
         args.model = build_dense_model(args.work / "segmenter_b3.onnx")
         print(f"built and exported a 3-block segmenter in {time.perf_counter() - started:.1f} s")
-    flags = engines.cpu_flags()
-    units = sorted(set(engines.MATRIX_UNIT_FLAGS) & flags) or ["none"]
-    print(f"model {args.model}; CPU matrix units: {', '.join(units)}; {os.cpu_count()} cores")
+    print(f"model {args.model}; hardware: {hardware.read_cpu().line()}")
     reference_session, _ = engines.open_engine(args.model)
     props = reference_session.get_modelmeta().custom_metadata_map
     threshold = engines.operating_threshold(props)
@@ -270,8 +271,8 @@ def main(argv=None) -> int:
     sessions, startups = {}, {}
     for engine, label, path in candidates:
         sessions[engine, label], startups[engine, label] = open_timed(engine, label, path, args)
-        if engine == "openvino" and stored is not None:  # engines prints the line it passes
-            stored_check(sessions[engine, label], path, label, stored)
+        if stored is not None:  # every engine is checked when it opens; engines prints the line
+            stored_check(sessions[engine, label], engine, path, label, stored)
     frames_per_pass = sum(next(iter(c.values())).shape[0] for c in calls)
     outputs, seconds = {}, {key: [] for key in sessions}
     for _ in range(args.rounds):
@@ -306,7 +307,41 @@ def main(argv=None) -> int:
         if engine == "openvino":
             again = open_timed(engine, label, path, args)[1]
             print(f"{engine} {label} start-up again, from its compiled-model cache: {again:.2f} s")
+    print_auto(args.model, args)
     return 0
+
+
+def print_auto(model: Path, args) -> None:
+    """What ``--engine auto`` picks for ``model`` on this CPU, measured afresh (its decision file
+    under ``--work``), with every candidate's figures."""
+    if (
+        parity_pairs.stored_pairs(engines.open_engine(model)[0].get_modelmeta().custom_metadata_map)
+        is None
+    ):
+        print("auto: the file stores no parity pairs, so auto cannot measure (it runs onnxruntime)")
+        return
+    decision = engine_decisions.decision_file(
+        engine_decisions.decisions_dir(args.work / "ov_cache"), model
+    )
+    decision.unlink(missing_ok=True)  # measure afresh, not a decision from an earlier run
+    try:
+        _, report = engines.open_engine(model, engine="auto", cache_dir=args.work / "ov_cache")
+    except ValueError as error:
+        print(f"auto refuses {model}: {error}")
+        return
+    print(f"auto picks {report.engine} {report.engine_precision} on {report.file}")
+    for candidate in report.auto["candidates"]:
+        per_call = candidate["per_call_s"]
+        timing = f"{per_call * 1e3:9.3f} ms/call" if per_call is not None else " " * 17
+        verdict = "ok" if candidate["passed"] else "MISS"
+        agreement = candidate["agreement"]
+        share = f"{agreement:8.3%}" if agreement is not None else "   -    "
+        print(
+            f"  {candidate['engine']:<12} {candidate['engine_precision']:<9} "
+            f"{Path(candidate['file']).name:<28} {timing} {share} {verdict}"
+        )
+    if report.fallback:
+        print(f"  fallback: {report.fallback}")
 
 
 if __name__ == "__main__":
