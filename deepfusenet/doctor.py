@@ -60,10 +60,21 @@ def choices(cpu: Cpu) -> dict[str, dict[str, str]]:
         if training == "bf16"
         else "no AMX (amx_bf16): bf16 is emulated and trained at 0.09x fp32 on an AVX2 EPYC"
     )
-    try:
-        engine, precision, reason = engines.resolve_engine("auto", flags=set(cpu.flags))
-    except ValueError as error:
-        engine, precision, reason = "?", "?", str(error)
+    measured = ["onnxruntime fp32 and int8 (the file given and the one beside it)"]
+    if engines.openvino_installed():
+        measured.append("OpenVINO fp32" + (" and bf16" if cpu.bf16_units else ""))
+        runtime_why = (
+            "OpenVINO bf16 only where the CPU has bf16 units (avx512_bf16, amx_bf16)"
+            if not cpu.bf16_units
+            else "this CPU has bf16 units, so OpenVINO bf16 is a candidate"
+        )
+    else:
+        runtime_why = "openvino is not installed (pip install '.[openvino]'): onnxruntime only"
+    int8_note = (
+        "an int8 file passes parity here only with 7-bit weights (portable) or on VNNI/AMX"
+        if not cpu.int8_dot
+        else "int8 files of either scheme are exact here"
+    )
     if cpu.int8_dot:
         int8_why = (
             "portable (7-bit weights) by default, safe on every x86-64 CPU; this CPU has int8 dot "
@@ -81,10 +92,9 @@ def choices(cpu: Cpu) -> dict[str, dict[str, str]]:
             "why": training_why,
         },
         "runtime": {
-            "choice": f"--engine auto -> {engine} {precision} (before measuring)",
-            "why": reason
-            + "; at first open auto times the candidates that pass parity on the export's stored "
-            "pairs and caches the fastest",
+            "choice": "--engine auto -> the fastest of " + ", ".join(measured) + " that passes "
+            "parity on the export's stored pairs, measured at the file's first open and cached",
+            "why": f"{runtime_why}; {int8_note}",
         },
         "export": {"choice": "--quantize int8 -> --int8-scheme portable", "why": int8_why},
     }
