@@ -194,8 +194,10 @@ def test_int8_below_min_agreement_keeps_the_fp32_file(run_folder, tmp_path, monk
     assert err.startswith("export.py: refused: int8 export agrees with float32 on"), err
     assert "below --min-agreement 99.0%" in err
     assert f"the verified float32 file is still written ({out})" in err
-    for remedy in ("--calibration-pairs", "--int8-scheme portable", "lower --min-agreement"):
+    for remedy in ("--calibration-pairs", "lower --min-agreement", "deploy the float32 file"):
         assert remedy in err, err
+    # portable was in use: the hint names the model's own error, not the scheme, as the cause
+    assert "7-bit weights saturate on no CPU" in err and "use --int8-scheme" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.onnx"]  # no int8, no temp
     assert read_metadata(out).precision == "fp32"
 

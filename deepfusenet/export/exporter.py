@@ -68,9 +68,23 @@ class CopyRefused(VerificationError):
 
 #: what to do when a copy is refused (the end of every refusal message)
 COPY_REFUSED_HINT = (
-    "calibrate on more pairs (--calibration-pairs), use --int8-scheme portable, lower "
-    "--min-agreement, or deploy the float32 file"
+    "calibrate on more pairs (--calibration-pairs), lower --min-agreement, or deploy the float32 "
+    "file"
 )
+
+
+def copy_refused_hint(scheme: str) -> str:
+    """What to do about a refused copy exported with the int8 ``scheme``: with ``vnni`` on a CPU
+    without int8 dot products the cause may be saturation (use ``portable``); 7-bit weights
+    saturate nowhere, so a ``portable`` miss is the model's own quantisation error."""
+    if scheme == "vnni" and not hardware.read_cpu().int8_dot:
+        return f"use --int8-scheme portable (this CPU saturates full-range weights), {COPY_REFUSED_HINT}"
+    if scheme == "portable":
+        return (
+            "7-bit weights saturate on no CPU, so the loss is this model's own quantisation "
+            f"error (activations int8 cannot resolve); {COPY_REFUSED_HINT}"
+        )
+    return COPY_REFUSED_HINT
 
 
 @dataclass(frozen=True)
@@ -481,7 +495,7 @@ def run_export(options: ExportOptions) -> list[Path]:
         try:
             staged = export_segmenter(model, run, run_path, options)
         except CopyRefused as error:
-            _keep_verified(error, outputs)
+            _keep_verified(error, outputs, scheme=options.int8_scheme)
         return _keep(staged, outputs)
     names = onnx_export.EXPECTED_INPUTS[kind]
     image_size = onnx_export.check_inputs(model, names, str(options.model))
@@ -504,7 +518,7 @@ def run_export(options: ExportOptions) -> list[Path]:
         if options.fp16:
             staged.append(export_onnx_fp16(staged[0], info, samples, options))
     except CopyRefused as error:
-        _keep_verified(error, outputs, staged)
+        _keep_verified(error, outputs, staged, scheme=options.int8_scheme)
     except BaseException:
         _keep([], outputs)
         raise
@@ -512,7 +526,10 @@ def run_export(options: ExportOptions) -> list[Path]:
 
 
 def _keep_verified(
-    error: CopyRefused, outputs: Sequence[Path], staged: Sequence[Staged] | None = None
+    error: CopyRefused,
+    outputs: Sequence[Path],
+    staged: Sequence[Staged] | None = None,
+    scheme: str = DEFAULT_INT8_SCHEME,
 ) -> None:
     """Write the files verified before a refused copy (``staged``, else ``error.kept``), then
     raise the refusal again, naming them and what to do."""
@@ -520,7 +537,7 @@ def _keep_verified(
     kept = ", ".join(str(path) for path in written) or "nothing"
     raise CopyRefused(
         f"{error}; the verified float32 file is still written ({kept}); to get the copy, "
-        f"{COPY_REFUSED_HINT}",
+        f"{copy_refused_hint(scheme)}",
         [],
     ) from error
 

@@ -49,7 +49,10 @@ Feeds = dict[str, np.ndarray]
 # Node-name fragments kept in float32 by :func:`quantize_int8`: the in-graph input preprocessing
 # (a 1x1 conv on raw pixels) and the classification / fusion head. Under 0.1 % of the FLOPs, they
 # carried most of the int8 error on the two-stream VGG16 (bench_export: mean |diff| 0.0175 ->
-# 0.0106, max 0.29 -> 0.05 on 64 test pairs).
+# 0.0106, max 0.29 -> 0.05 on 64 test pairs). Keeping the streams' heads (``_feature_norm``,
+# ``_fc``) float too raised the main job's random-init DeepFuseNet from 56.2 % to 93.8 % top-1
+# agreement (AVX2 EPYC, portable; still refused) but lowered the ResNet50 stream of
+# tests/deepfusenet/export/test_real_architectures.py from 100 % to 93.8 %: not adopted.
 KEEP_FLOAT = ("preprocess", "fusion_", "predictions")
 
 #: the int8 weight schemes: ``portable`` 7-bit weights (any x86-64 CPU), ``vnni`` full-range
