@@ -113,7 +113,9 @@ class Measured:
         figure = f"{verdict.kind} {verdict.share:.2%}"
         if not self.passed:
             return f"{self.candidate.label} MISS {figure}"
-        return f"{self.candidate.label} {self.per_call_s * 1e3:.3g} ms/call {figure} ok"
+        ms = self.per_call_s * 1e3
+        shown = f"{ms:.0f}" if ms >= 10 else f"{ms:.3g}"  # no 1.43e+03
+        return f"{self.candidate.label} {shown} ms/call {figure} ok"
 
     def as_dict(self) -> dict[str, Any]:
         verdict = self.verdict
