@@ -6,8 +6,9 @@ and its checkpoints) with the kit's custom objects registered. The window models
 (``deepfusenet.keras``, ``finetune_*.keras``, ``safe_cnn.keras``) contain only standard Keras
 layers; the autoencoders carry :class:`~deepfusenet.models.sparsity.KLSparsity`; the segmenter
 carries :class:`~deepfusenet.models.segmenter.PadToMultiple` and
-:class:`~deepfusenet.models.segmenter.CropToReference`, and its compiled checkpoints the loss
-:class:`~deepfusenet.models.segmenter_loss.BceDiceLoss`.
+:class:`~deepfusenet.models.segmenter.CropToReference` (the compact segmenter of
+:mod:`deepfusenet.models.compact_segmenter` too: no other custom layer), and its compiled
+checkpoints the loss :class:`~deepfusenet.models.segmenter_loss.BceDiceLoss`.
 :func:`save_model` writes atomically: a temp ``.keras`` file in the same folder, then
 ``os.replace``, so a crash never leaves a truncated model behind.
 

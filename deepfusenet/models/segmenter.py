@@ -130,6 +130,15 @@ def encoder_stride(encoder_blocks: int) -> int:
     return 2 ** (int(encoder_blocks) - 1)
 
 
+def check_n_classes(n_classes: int) -> None:
+    """Refuse an ``n_classes`` that is neither 1 (sigmoid) nor >= 3 (softmax), with how to fix it."""
+    if int(n_classes) < 1 or int(n_classes) == 2:
+        raise ValueError(
+            f"n_classes={n_classes}: use 1 for a binary vegetation mask (sigmoid) or >= 3 for "
+            "class-id masks (softmax); a two-class mask is the binary case"
+        )
+
+
 def _check_options(encoder_blocks: int, freeze_blocks: int, n_classes: int) -> None:
     if not 1 <= int(encoder_blocks) <= len(VGG16_BLOCKS):
         raise ValueError(
@@ -140,11 +149,7 @@ def _check_options(encoder_blocks: int, freeze_blocks: int, n_classes: int) -> N
         raise ValueError(
             f"freeze_blocks={freeze_blocks}: expected 0..encoder_blocks ({encoder_blocks})"
         )
-    if int(n_classes) < 1 or int(n_classes) == 2:
-        raise ValueError(
-            f"n_classes={n_classes}: use 1 for a binary vegetation mask (sigmoid) or >= 3 for "
-            "class-id masks (softmax); a two-class mask is the binary case"
-        )
+    check_n_classes(n_classes)
 
 
 def stream_encoder(
@@ -279,31 +284,66 @@ def build_segmenter(
     return keras.Model(inputs, outputs, name="dense_deepfusenet")
 
 
+#: the layers :func:`conv_gflops` counts
+COUNTED_LAYERS = (
+    layers.Conv2D,
+    layers.Conv2DTranspose,
+    layers.SeparableConv2D,
+    layers.DepthwiseConv2D,
+)
+
+
 def _conv_layers(model: keras.Model):
     for layer in model.layers:
         if isinstance(layer, keras.Model):
             yield from _conv_layers(layer)
-        elif isinstance(layer, layers.Conv2D | layers.Conv2DTranspose):
+        elif isinstance(layer, COUNTED_LAYERS):
             yield layer
+
+
+def conv_gflops(model: keras.Model) -> float:
+    """GFLOPs of one call of ``model`` built with static spatial sizes (multiply-add = 2).
+
+    Sums over its (nested models') convolutions, with ``k = k_h * k_w``:
+    ``2 * H_out * W_out * k * C_in * C_out`` (Conv2D), ``2 * H_in * W_in * k * C_in * C_out``
+    (Conv2DTranspose: each input pixel spreads k taps), ``2 * H_out * W_out * C_in * m * (k +
+    C_out)`` (SeparableConv2D, depth multiplier m: depthwise then pointwise) and
+    ``2 * H_out * W_out * k * C_in * m`` (DepthwiseConv2D). Pools, activations and batch
+    normalisation (folded into the convolutions by the export) are left out.
+
+    Raises
+    ------
+    ValueError
+        A counted layer's spatial size is unknown (build the model with a static frame shape).
+    """
+    total = 0
+    for layer in _conv_layers(model):
+        node = layer._inbound_nodes[-1]  # a VGG16 layer is also called in its 32 px base model
+        _, out_height, out_width, out_channels = node.outputs[0].shape
+        _, in_height, in_width, in_channels = node.arguments.keras_tensors[0].shape
+        if None in (out_height, out_width, in_height, in_width):
+            raise ValueError(
+                f"layer {layer.name!r} has no static spatial size; build the model with "
+                "frame_shape=(H, W) to count its GFLOPs"
+            )
+        kernel = int(np.prod(layer.kernel_size))
+        if isinstance(layer, layers.Conv2DTranspose):
+            total += 2 * in_height * in_width * kernel * in_channels * out_channels
+        elif isinstance(layer, layers.SeparableConv2D):
+            depth = in_channels * int(layer.depth_multiplier)
+            total += 2 * out_height * out_width * depth * (kernel + out_channels)
+        elif isinstance(layer, layers.DepthwiseConv2D):
+            total += 2 * out_height * out_width * kernel * in_channels * int(layer.depth_multiplier)
+        else:
+            total += 2 * out_height * out_width * kernel * in_channels * out_channels
+    return total / 1e9
 
 
 def segmenter_gflops(height: int = 480, width: int = 640, **options) -> float:
     """GFLOPs of one frame pair of ``height x width`` pixels (convolutions, multiply-add = 2).
 
     Builds the segmenter with a static frame shape (``options`` as :func:`build_segmenter`,
-    weights ``none``) and sums ``2 * H_out * W_out * k_h * k_w * C_in * C_out`` over its
-    convolutions (the caffe preprocessing included) and ``2 * H_in * W_in * k_h * k_w * C_in *
-    C_out`` over its transposed convolutions.
+    weights ``none``) and counts its convolutions (the caffe preprocessing included) with
+    :func:`conv_gflops`.
     """
-    model = build_segmenter(frame_shape=(int(height), int(width)), **options)
-    total = 0
-    for layer in _conv_layers(model):
-        node = layer._inbound_nodes[-1]  # a VGG16 layer is also called in its 32 px base model
-        _, out_height, out_width, out_channels = node.outputs[0].shape
-        _, in_height, in_width, in_channels = node.arguments.keras_tensors[0].shape
-        kernel = int(np.prod(layer.kernel_size))
-        if isinstance(layer, layers.Conv2DTranspose):  # each input pixel spreads k*k taps
-            total += 2 * in_height * in_width * kernel * in_channels * out_channels
-        else:
-            total += 2 * out_height * out_width * kernel * in_channels * out_channels
-    return total / 1e9
+    return conv_gflops(build_segmenter(frame_shape=(int(height), int(width)), **options))
