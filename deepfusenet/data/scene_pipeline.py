@@ -231,6 +231,7 @@ def training_dataset(
     augment: AugmentParams | None = DEFAULT_AUGMENT,
     modality_dropout: float = 0.0,
     class_ids: bool = False,
+    steps: int | None = None,
 ) -> tf.data.Dataset:
     """Endless training batches ``({"visual", "thermal"}, mask)`` (module docstring).
 
@@ -243,6 +244,12 @@ def training_dataset(
     augment : augmentation ranges, or None for none
     modality_dropout : chance in [0, 1] that a sample loses one stream
     class_ids : masks are class ids ((B, S, S) int32) instead of binary ((B, S, S, 1) float32)
+    steps : None: endless batches, crops drawn by a Python generator; N: the first N batches of
+        that same sequence, their crops drawn up front into arrays (``N * batch_size * S * S *
+        28`` bytes). The batches are identical; the arrays avoid ``from_generator``, after which
+        TensorFlow's CPU kernels in the same process spent about as much time in the kernel
+        (page faults) as in computing: a compact segmenter's training step took ~1.4 s instead
+        of ~0.5 s on a 2-core AVX2 EPYC
 
     Returns
     -------
@@ -259,9 +266,18 @@ def training_dataset(
         tf.TensorSpec((crop, crop, 3), tf.float32),
         tf.TensorSpec((crop, crop), tf.int32),
     )
-    crops = tf.data.Dataset.from_generator(
-        lambda: random_crops(scenes, crop, seed), output_signature=signature
-    )
+    if steps is None:
+        crops = tf.data.Dataset.from_generator(
+            lambda: random_crops(scenes, crop, seed), output_signature=signature
+        )
+    else:
+        if int(steps) < 1:
+            raise ValueError(f"steps={steps}: expected >= 1 batches (or None for endless)")
+        drawn = random_crops(scenes, crop, seed)
+        samples = [next(drawn) for _ in range(int(steps) * int(batch_size))]
+        crops = tf.data.Dataset.from_tensor_slices(
+            tuple(np.stack([sample[part] for sample in samples]) for part in range(3))
+        )
     batches = crops.batch(int(batch_size), drop_remainder=True).enumerate()
 
     def step(index, batch):

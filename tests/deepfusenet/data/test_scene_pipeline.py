@@ -85,6 +85,21 @@ def test_same_seed_same_batches(tmp_path):
     np.testing.assert_array_equal(first[1], second[1])
 
 
+@pytest.mark.parametrize("dropout", [0.0, 0.5])
+def test_a_number_of_steps_gives_the_first_batches_of_the_endless_sequence(tmp_path, dropout):
+    train = split_scene_frames(write_scenes(tmp_path), "train:1-6")["train"]
+    options = dict(crop=16, batch_size=4, seed=7, modality_dropout=dropout)
+    endless = list(training_dataset(train, **options).take(3))
+    drawn = list(training_dataset(train, **options, steps=3))
+    assert len(drawn) == 3
+    for (x_endless, y_endless), (x_drawn, y_drawn) in zip(endless, drawn, strict=True):
+        for stream in ("visual", "thermal"):
+            np.testing.assert_array_equal(x_endless[stream], x_drawn[stream])
+        np.testing.assert_array_equal(y_endless, y_drawn)
+    with pytest.raises(ValueError, match="steps=0"):
+        training_dataset(train, crop=16, steps=0)
+
+
 def test_bad_crop_and_split_are_refused(tmp_path):
     root = write_scenes(tmp_path)
     train = split_scene_frames(root, "train:1-6")["train"]
