@@ -60,6 +60,7 @@ class DefaultsUnlessNoneFormatter(argparse.ArgumentDefaultsHelpFormatter):
 def build_parser() -> argparse.ArgumentParser:
     """The command line of train.py."""
     from deepfusenet.training.recipe import HEADS, RECIPES
+    from deepfusenet.training.run_info import SEGMENTER_ARCHS
     from deepfusenet.training.trainer import DEFAULT_EPOCHS, RECIPE_STAGES
 
     parser = argparse.ArgumentParser(
@@ -231,14 +232,28 @@ def build_parser() -> argparse.ArgumentParser:
         help="scenes per split, e.g. train:1-14,val:15-17,test:18-20 (numbers, ranges or names; "
         "default: by scene number, the last eighth test, the eighth before it val)",
     )
+    segment.add_argument(
+        "--segmenter-arch",
+        default="vgg16",
+        choices=SEGMENTER_ARCHS,
+        help="the dense segmenter: vgg16 (two VGG16 encoders, --weights, --encoder-blocks, "
+        "--freeze-blocks; 238.7 GFLOP per 640x480 pair at 3 blocks) or compact (light "
+        "depthwise-separable encoders trained from scratch, 5.7 GFLOP)",
+    )
     segment.add_argument("--crop", type=int, default=128, help="side of the training crops, px")
     segment.add_argument("--segment-steps", type=int, default=25, help="steps per epoch")
     segment.add_argument("--segment-batch-size", type=int, default=8, help="crops per step")
     segment.add_argument(
-        "--encoder-blocks", type=int, default=3, help="VGG16 blocks per encoder (1-5)"
+        "--encoder-blocks",
+        type=int,
+        default=3,
+        help="VGG16 blocks per encoder (1-5; --segmenter-arch vgg16 only)",
     )
     segment.add_argument(
-        "--freeze-blocks", type=int, default=2, help="lowest encoder blocks left untrained"
+        "--freeze-blocks",
+        type=int,
+        default=2,
+        help="lowest encoder blocks left untrained (--segmenter-arch vgg16 only)",
     )
     segment.add_argument(
         "--modality-dropout",
@@ -435,7 +450,8 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         # a run from before recipes trained the legacy recipe, whatever today's default
         from deepfusenet.training.trainer import RECIPE_BEFORE_RECIPES
 
-        recorded = {"recipe": RECIPE_BEFORE_RECIPES, **recorded}
+        # ... and, from before --segmenter-arch, the VGG16 segmenter
+        recorded = {"recipe": RECIPE_BEFORE_RECIPES, "segmenter_arch": "vgg16", **recorded}
     if recorded is not None and args.data is None:
         data = recorded.get("data")  # not the sample unless the run trained on it
     elif args.data is None:
@@ -480,6 +496,7 @@ def config_from_args(args: argparse.Namespace, explicit: dict[str, str] | None =
         crop=args.crop,
         segment_batch_size=args.segment_batch_size,
         segment_steps=args.segment_steps,
+        segmenter_arch=args.segmenter_arch,
         encoder_blocks=args.encoder_blocks,
         freeze_blocks=args.freeze_blocks,
         modality_dropout=args.modality_dropout,

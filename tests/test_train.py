@@ -285,6 +285,28 @@ def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, mo
     assert json.loads((out / "run.json").read_text()) == run
 
 
+def test_segment_stage_trains_the_compact_segmenter(scene_sample, tmp_path):
+    out = tmp_path / "run"
+    # the VGG16 options stay at values the compact segmenter ignores
+    args = ["--data", str(scene_sample), "--out", str(out), *SEGMENT_TINY,
+            "--segmenter-arch", "compact"]  # fmt: skip
+    assert train.main(args) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["segment_arch"] == "compact"
+    assert json.loads((out / "args.json").read_text())["segmenter_arch"] == "compact"
+    metrics = json.loads((out / "metrics.json").read_text())["segmenter"]
+    assert metrics["segmenter_arch"] == "compact" and "scratch" in metrics["weights"]
+    assert 0.0 <= metrics["iou"] <= 1.0
+    model = load_model(out / "segmenter.keras", compile=False)
+    assert model.name == "compact_deepfusenet"
+    frame = {"visual": np.zeros((1, 21, 35, 3), "float32"),
+             "thermal": np.zeros((1, 21, 35, 3), "float32")}  # fmt: skip
+    assert model.predict(frame, verbose=0).shape == (1, 21, 35, 1)
+    # a resume may not switch the architecture
+    code = train.main([*args[:-1], "vgg16", "--resume"])
+    assert code == 2
+
+
 def test_segment_stage_refuses_missing_scenes_before_training(tiny_sample, tmp_path, capsys):
     code = train.main(["--data", str(tiny_sample), "--out", str(tmp_path / "r"), *TINY])
     assert code == 2

@@ -9,6 +9,7 @@ place that needs both: the robot runtime never reads ``run.json`` (it reads the 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 from deepfusenet.runtime.onnx_metadata import SEGMENTER_KIND, ModelInfo
@@ -111,7 +112,9 @@ def segmenter_info_from_run(
         crop is kept as ``extra['training_crop']``), ``dense_output``, ``threshold``,
         ``missing_stream_pixel`` (:func:`deepfusenet.data.modality_dropout.missing_stream_frame`:
         the pixel modality dropout wrote, stored as numbers so the runtime needs no TensorFlow)
-        and ``modality_dropout``.
+        and ``modality_dropout``; ``segmenter_arch`` (run.json ``segment_arch``, ``vgg16`` for a
+        run from before it); ``weights`` ``none`` for the compact segmenter (trained from scratch,
+        whatever the run's patch stages started from).
 
     Raises
     ------
@@ -143,8 +146,9 @@ def segmenter_info_from_run(
         "threshold": float(threshold),
         "missing_stream_pixel": tuple(float(v) for v in missing_stream_frame(1, 1)[0, 0]),
         "modality_dropout": None if dropout is None else float(dropout),
+        "segmenter_arch": run.segmenter_arch,
     }
-    return info_from_run(
+    info = info_from_run(
         run,
         model_kind=SEGMENTER_KIND,
         inputs=("visual", "thermal"),
@@ -156,3 +160,6 @@ def segmenter_info_from_run(
         **({"training_crop": str(run.segment_crop)} if run.segment_crop else {}),
         **extra,
     )
+    if run.segmenter_arch == "compact":
+        info = replace(info, weights="none")
+    return info

@@ -115,7 +115,9 @@ def _conv(x, filters: int, name: str, *, batch_norm: bool, separable: bool = Tru
     return _bn_relu(x, name, batch_norm)
 
 
-def _stream_encoder(x, stream: str, widths, convs_per_level: int, batch_norm: bool) -> list:
+def _stream_encoder(
+    x, stream: str, widths, convs_per_level: int, batch_norm: bool, separable: bool
+) -> list:
     features = []
     for level, width in enumerate(widths):
         prefix = f"{stream}_level{level + 1}"
@@ -126,7 +128,8 @@ def _stream_encoder(x, stream: str, widths, convs_per_level: int, batch_norm: bo
             x = _conv(x, width, f"{prefix}_conv1", batch_norm=batch_norm, separable=False)
         else:
             for index in range(convs_per_level):
-                x = _conv(x, width, f"{prefix}_conv{index + 1}", batch_norm=batch_norm)
+                name = f"{prefix}_conv{index + 1}"
+                x = _conv(x, width, name, batch_norm=batch_norm, separable=separable)
         features.append(x)
     return features
 
@@ -136,6 +139,7 @@ def build_compact_segmenter(
     widths: tuple[int, ...] = COMPACT_WIDTHS,
     convs_per_level: int = 2,
     batch_norm: bool = True,
+    separable: bool = True,
     n_classes: int = 1,
     frame_shape: tuple[int, int] | None = None,
 ) -> keras.Model:
@@ -148,6 +152,8 @@ def build_compact_segmenter(
     convs_per_level : depthwise-separable 3x3 convolutions per encoder level after the first
         (>= 1; the first level has one plain 3x3 convolution)
     batch_norm : batch normalisation after every trained convolution (bias-free convs then)
+    separable : depthwise-separable 3x3 convolutions (default) or plain ones (more FLOPs, but
+        TensorFlow's CPU kernels train plain convolutions faster per FLOP)
     n_classes : 1 -> one sigmoid channel ``vegetation``; K >= 3 -> softmax ``classes`` over K ids
     frame_shape : static (H, W) of the frames, or None (default) for any frame size
 
@@ -175,7 +181,7 @@ def build_compact_segmenter(
         normalised = compact_preprocess_layer(f"{stream}_compact_preprocess")(raw)
         padded = PadToMultiple(stride, name=f"{stream}_pad")(normalised)
         features[stream] = _stream_encoder(
-            padded, stream, widths, int(convs_per_level), bool(batch_norm)
+            padded, stream, widths, int(convs_per_level), bool(batch_norm), bool(separable)
         )
     fused = []
     for scale, channels in enumerate(widths):
@@ -193,7 +199,7 @@ def build_compact_segmenter(
         )(x)
         x = _bn_relu(x, f"{name}_up", batch_norm)
         x = layers.Concatenate(name=f"{name}_concat")([x, fused[scale]])
-        x = _conv(x, widths[scale], name, batch_norm=batch_norm)
+        x = _conv(x, widths[scale], name, batch_norm=batch_norm, separable=separable)
     binary = int(n_classes) == 1
     output_name = BINARY_OUTPUT if binary else CLASSES_OUTPUT
     head = layers.Conv2D(

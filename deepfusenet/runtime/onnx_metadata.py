@@ -86,6 +86,9 @@ class ModelInfo:
         ``registration``) whose warp aligned the thermal frames the model was trained on; the
         runtime applies it unless given another (key ``deepfusenet.registration``, JSON). None
         (key absent): trained on the frames as stored
+    segmenter_arch : segmenters only: the architecture (run.json ``segment_arch``,
+        ``--segmenter-arch``: ``vgg16`` or ``compact``); None (key ``deepfusenet.segmenter_arch``
+        absent): a window classifier, or a segmenter exported before the key (VGG16)
     """
 
     model_kind: str
@@ -108,6 +111,7 @@ class ModelInfo:
     missing_stream_pixel: tuple[float, ...] | None = None
     modality_dropout: float | None = None
     registration: Mapping[str, Any] | None = None
+    segmenter_arch: str | None = None
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -198,6 +202,8 @@ class ModelInfo:
             values["label_region"] = str(int(self.label_region))
         if self.dense_output is not None:
             values["dense_output"] = self.dense_output
+        if self.segmenter_arch is not None:
+            values["segmenter_arch"] = self.segmenter_arch
         for name in _OPTIONAL_FLOATS:
             if getattr(self, name) is not None:
                 values[name] = repr(float(getattr(self, name)))
@@ -249,6 +255,8 @@ class ModelInfo:
                 parsed["missing_stream_pixel"] = tuple(float(value) for value in pixel)
             if "dense_output" in ours:
                 parsed["dense_output"] = ours["dense_output"]
+            if "segmenter_arch" in ours:
+                parsed["segmenter_arch"] = ours["segmenter_arch"]
             if "registration" in ours:
                 parsed["registration"] = json.loads(ours["registration"])
         except (json.JSONDecodeError, TypeError, ValueError) as error:

@@ -13,6 +13,8 @@ Format versions:
   segmenter of the ``segment`` stage) were added later in version 1; files without them are read
   with every ``segment_*`` = ``None`` (no segmenter). ``registration`` (the ``reg.json`` the
   segmenter was trained with) came later still; files without it read ``None`` (no warp).
+  ``segment_arch`` (``--segmenter-arch``) came after that; a file with a segmenter but without
+  it read ``None``, which is the VGG16 segmenter (:attr:`RunInfo.segmenter_arch`).
 
 This module imports no TensorFlow or Keras (only the standard library and
 :mod:`preprocessing.atomic_io`), so reading a run folder costs no TensorFlow start-up.
@@ -44,10 +46,16 @@ _OPTIONAL_TEXT = (
     "segment_scenes",
     "precision_requested",
     "segment_precision_requested",
+    "segment_arch",
 )
+#: ``--segmenter-arch`` values (the one home of the names; TensorFlow-free, so train.py's parser
+#: can import it): ``vgg16`` (:func:`deepfusenet.models.segmenter.build_segmenter`) and ``compact``
+#: (:func:`deepfusenet.models.compact_segmenter.build_compact_segmenter`)
+SEGMENTER_ARCHS = ("vgg16", "compact")
 SEGMENT_SPLITS = ("train", "val", "test")
 SEGMENT_FIELDS = (
     "segment_threshold",
+    "segment_arch",
     "segment_crop",
     "segment_modality_dropout",
     "segment_precision",
@@ -100,6 +108,8 @@ class RunInfo:
     segment_threshold : the dense segmenter's operating threshold (``probability > threshold`` =
         vegetation), chosen on the validation scenes (highest pooled IoU); ``None`` when the run
         has no finished ``segment`` stage. Every consumer of ``segmenter.keras`` uses it.
+    segment_arch : the segmenter's architecture (``--segmenter-arch``, one of
+        :data:`SEGMENTER_ARCHS`); ``None`` in files from before the option (VGG16)
     segment_crop : side, pixels, of the square training crops of the segmenter (the frames
         themselves are used at their stored resolution, scale 1)
     segment_modality_dropout : chance in [0, 1] that a training crop lost one stream
@@ -137,6 +147,7 @@ class RunInfo:
     keras_version: str | None = None
     label_region: int | None = None
     segment_threshold: float | None = None
+    segment_arch: str | None = None
     segment_crop: int | None = None
     segment_modality_dropout: float | None = None
     segment_precision: str | None = None
@@ -174,6 +185,11 @@ class RunInfo:
             value = getattr(self, name)
             if value is not None and not (_is_number(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must be a number in [0, 1] or null, got {value!r}")
+        if self.segment_arch is not None and self.segment_arch not in SEGMENTER_ARCHS:
+            raise ValueError(
+                f"segment_arch must be one of {', '.join(SEGMENTER_ARCHS)} or null, got "
+                f"{self.segment_arch!r}"
+            )
         if self.segment_crop is not None and (
             not _is_int(self.segment_crop) or self.segment_crop < 1
         ):
@@ -205,6 +221,14 @@ class RunInfo:
                 f"{FORMAT_VERSION}; read the run with the kit that wrote it, or train it again"
             )
 
+    @property
+    def segmenter_arch(self) -> str | None:
+        """The segmenter's architecture: ``segment_arch``, ``vgg16`` for a segmenter trained before
+        the option, ``None`` without a segmenter."""
+        if self.segment_threshold is None:
+            return None
+        return self.segment_arch or "vgg16"
+
     # ----------------------------------------------------------------------------- dict <-> file
     def to_dict(self) -> dict[str, Any]:
         """The JSON object written to ``run.json`` (``format_version`` first).
@@ -229,6 +253,7 @@ class RunInfo:
             "precision_requested",
             "recipe",
             "segment_precision_requested",
+            "segment_arch",
             "stage_precisions",
             "hardware",
         ):

@@ -41,10 +41,12 @@ from deepfusenet.data.scene_pipeline import (
     split_scene_frames,
     training_dataset,
 )
+from deepfusenet.models.compact_segmenter import build_compact_segmenter
 from deepfusenet.models.model_io import load_model, save_model
 from deepfusenet.models.segmenter import build_segmenter
 from deepfusenet.models.segmenter_loss import BceDiceLoss
 from deepfusenet.training.checkpointing import checkpoint_state, epoch_seed, fit_resumable
+from deepfusenet.training.run_info import SEGMENTER_ARCHS
 from deepfusenet.training.trainer import configure_precision
 from preprocessing import metrics
 from preprocessing.figures import save_figure
@@ -60,6 +62,17 @@ CROPS_SEED_NAME = "segmenter/crops"
 THRESHOLD_GRID = tuple(float(t) for t in np.round(np.arange(0.05, 0.951, 0.05), 2))
 
 
+def check_segmenter_arch(arch: str) -> str:
+    """``arch`` if it is one of :data:`SEGMENTER_ARCHS`, else a ValueError saying how to fix it."""
+    if arch not in SEGMENTER_ARCHS:
+        raise ValueError(
+            f"--segmenter-arch {arch!r}: expected one of {', '.join(SEGMENTER_ARCHS)} (vgg16: two "
+            "VGG16 encoders; compact: light encoders trained from scratch, ~5.7 GFLOP per "
+            "640x480 pair)"
+        )
+    return arch
+
+
 @dataclass(frozen=True)
 class SegmentConfig:
     """Settings of :func:`train_segmenter` (the future ``train.py --stages segment`` options).
@@ -69,8 +82,11 @@ class SegmentConfig:
     scenes : scene-layout folder (``visual/``, ``ir/``, ``masks/``)
     out : output folder (models, ``checkpoints/``, ``plots/``)
     split : scenes per split, e.g. ``train:1-14,val:15-17,test:18-20``
-    weights : ``imagenet``, ``none`` or a VGG16 weights path
+    arch : the architecture, one of :data:`SEGMENTER_ARCHS`
+    weights : ``imagenet``, ``none`` or a VGG16 weights path (``vgg16`` only; ``compact`` trains
+        from scratch)
     encoder_blocks, freeze_blocks : see :func:`deepfusenet.models.segmenter.build_segmenter`
+        (``vgg16`` only)
     crop, batch_size : training crops (pixels) and crops per step
     epochs, steps_per_epoch : length of training
     learning_rate : Adam's
@@ -88,6 +104,7 @@ class SegmentConfig:
     scenes: Path
     out: Path
     split: str = "train:1-14,val:15-17,test:18-20"
+    arch: str = "vgg16"
     weights: str = "none"
     encoder_blocks: int = 4
     freeze_blocks: int = 0
@@ -104,6 +121,17 @@ class SegmentConfig:
     augment: AugmentParams | None = field(default=DEFAULT_AUGMENT)
     overlays: int = 3
     registration: Path | None = None
+
+
+def build_stage_segmenter(config: SegmentConfig) -> keras.Model:
+    """The untrained segmenter of ``config.arch`` (vgg16: with its weights and blocks)."""
+    if check_segmenter_arch(config.arch) == "compact":
+        return build_compact_segmenter()
+    return build_segmenter(
+        weights=config.weights,
+        encoder_blocks=config.encoder_blocks,
+        freeze_blocks=config.freeze_blocks,
+    )
 
 
 def predict_probabilities(model: keras.Model, frames: list[SceneFrames]) -> list[np.ndarray]:
@@ -223,6 +251,7 @@ def _check_config(config: SegmentConfig, split: dict[str, list[SceneFrames]]) ->
             f"epochs={config.epochs}, steps_per_epoch={config.steps_per_epoch}: both must be >= 1"
         )
     check_probability(config.modality_dropout)
+    check_segmenter_arch(config.arch)
 
 
 def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -> dict:
@@ -274,6 +303,7 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
                 seed=epoch_seed(config.seed, CROPS_SEED_NAME, epoch),
                 augment=config.augment,
                 modality_dropout=config.modality_dropout,
+                steps=config.steps_per_epoch,  # drawn up front: no from_generator (its docstring)
             )
             return {
                 "x": batches,
@@ -284,11 +314,7 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
 
         def build() -> keras.Model:
             keras.utils.set_random_seed(int(config.seed))
-            model = build_segmenter(
-                weights=config.weights,
-                encoder_blocks=config.encoder_blocks,
-                freeze_blocks=config.freeze_blocks,
-            )
+            model = build_stage_segmenter(config)
             model.compile(
                 optimizer=keras.optimizers.Adam(config.learning_rate),
                 loss=BceDiceLoss(config.dice_weight),

@@ -128,7 +128,7 @@ from deepfusenet.training.recipe import (
     stream_epochs,
 )
 from deepfusenet.training.run_folder import RunFolder, read_json, write_json
-from deepfusenet.training.run_info import RUN_FILE, SEGMENT_FIELDS, RunInfo
+from deepfusenet.training.run_info import RUN_FILE, SEGMENT_FIELDS, SEGMENTER_ARCHS, RunInfo
 from deepfusenet.training.strategy import make_strategy
 from preprocessing import image_io
 
@@ -177,6 +177,7 @@ RESUME_INVARIANTS = (
 RECIPE_BEFORE_RECIPES = "legacy"
 # ... and, when the run has the segment stage, these
 SEGMENT_RESUME_INVARIANTS = (
+    "segmenter_arch",
     "segment_scenes",
     "segment_split",
     "crop",
@@ -231,6 +232,9 @@ class TrainConfig:
     crop: int = 128
     segment_batch_size: int = 8
     segment_steps: int = 25
+    # --segmenter-arch (deepfusenet.training.segment_stage.SEGMENTER_ARCHS); the VGG16 options
+    # below (encoder_blocks, freeze_blocks) and --backbone/--weights apply to vgg16 only
+    segmenter_arch: str = "vgg16"
     encoder_blocks: int = 3
     freeze_blocks: int = 2
     modality_dropout: float = 0.0
@@ -556,10 +560,15 @@ class Training:
         from preprocessing.scene_io import SceneError, discover_scenes
 
         config = self.config
-        if self.backbone != "vgg16":
+        if config.segmenter_arch not in SEGMENTER_ARCHS:
             raise RunError(
-                f"--backbone {self.backbone}: the segment stage's encoders are VGG16; use "
-                "--backbone vgg16 or leave segment out of --stages"
+                f"--segmenter-arch {config.segmenter_arch!r}: expected one of "
+                f"{', '.join(SEGMENTER_ARCHS)}"
+            )
+        if config.segmenter_arch == "vgg16" and self.backbone != "vgg16":
+            raise RunError(
+                f"--backbone {self.backbone}: the vgg16 segmenter's encoders are VGG16; use "
+                "--backbone vgg16, --segmenter-arch compact, or leave segment out of --stages"
             )
         if config.segment_scenes is None:
             raise RunError("the segment stage needs --segment-scenes DIR (visual/, ir/, masks/)")
@@ -626,6 +635,8 @@ class Training:
                 "recipe": RECIPE_BEFORE_RECIPES,
                 "head": None,
                 "thesis_slips": False,
+                # a run from before --segmenter-arch trained the VGG16 segmenter
+                "segmenter_arch": "vgg16",
                 **previous,
             }
             invariants = RESUME_INVARIANTS
@@ -1469,6 +1480,7 @@ class Training:
                 scenes=Path(config.segment_scenes),
                 out=self.run.root,
                 split=spec,
+                arch=config.segmenter_arch,
                 weights=self.weights,
                 encoder_blocks=config.encoder_blocks,
                 freeze_blocks=config.freeze_blocks,
@@ -1492,13 +1504,17 @@ class Training:
             "test_frames": len(result["test_per_image"]),
             "per_image": result["test_per_image"],
             "seconds": result["timings"],
-            "weights": self.weights_label,
+            "segmenter_arch": config.segmenter_arch,
+            "weights": self.weights_label
+            if config.segmenter_arch == "vgg16"
+            else "none (compact: trained from scratch)",
         }
         self.history["segmenter"] = result["history"]
         write_json(self.run.root / "metrics.json", self.metrics)
         write_json(self.run.root / "history.json", self.history)
         self.segment_facts = {
             "segment_threshold": float(threshold["threshold"]),
+            "segment_arch": config.segmenter_arch,
             "segment_crop": int(config.crop),
             "segment_modality_dropout": float(config.modality_dropout),
             "segment_precision": self.segment_precision,

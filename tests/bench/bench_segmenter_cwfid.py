@@ -49,6 +49,7 @@ from deepfusenet.scenes.cwfid_experiment import (  # noqa: E402
     WEIGHTS_NOTE,
     convert_cwfid,
 )
+from deepfusenet.training.run_info import SEGMENTER_ARCHS  # noqa: E402
 from deepfusenet.training.segment_stage import SegmentConfig, train_segmenter  # noqa: E402
 from preprocessing import metrics  # noqa: E402
 from preprocessing.atomic_io import write_json_atomic  # noqa: E402
@@ -99,7 +100,8 @@ def add_training_options(
     parser: argparse.ArgumentParser, *, epochs: int, steps: int, crop: int
 ) -> None:
     """The segmenter-training options every segmenter bench takes (defaults differ per bench)."""
-    parser.add_argument("--weights", default=str(HED_WEIGHTS))
+    parser.add_argument("--segmenter-arch", default="vgg16", choices=SEGMENTER_ARCHS)
+    parser.add_argument("--weights", default=str(HED_WEIGHTS), help="vgg16 only")
     parser.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
     parser.add_argument("--encoder-blocks", type=int, default=4)
     parser.add_argument("--freeze-blocks", type=int, default=2)
@@ -115,7 +117,7 @@ def training_settings(args: argparse.Namespace) -> dict:
     """SegmentConfig keyword arguments from :func:`add_training_options`'s options."""
     names = ("weights", "encoder_blocks", "freeze_blocks", "crop", "batch_size", "epochs")
     names += ("steps_per_epoch", "learning_rate", "precision", "seed")
-    return {name: getattr(args, name) for name in names}
+    return {"arch": args.segmenter_arch, **{name: getattr(args, name) for name in names}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     height, width = split["test"][0].mask.shape
     rows = baselines(split)
     weights_note = WEIGHTS_NOTE if Path(args.weights) == HED_WEIGHTS else args.weights
+    if args.segmenter_arch == "compact":
+        weights_note = "none (the compact segmenter trains from scratch)"
     print(
         f"CWFID, test 018-020 at {width}x{height} (scale {args.scale:g}); weights: {weights_note}"
     )
@@ -154,8 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     result = train_segmenter(config)
     wall = time.perf_counter() - started
     name = (
-        f"segmenter (blocks {args.encoder_blocks}, {args.precision}, threshold "
-        f"{result['threshold']['threshold']:.2f} from val)"
+        f"segmenter ({args.segmenter_arch}"
+        + (f", blocks {args.encoder_blocks}" if args.segmenter_arch == "vgg16" else "")
+        + f", {args.precision}, threshold {result['threshold']['threshold']:.2f} from val)"
     )
     rows = {name: result["test"], **rows}
     print(

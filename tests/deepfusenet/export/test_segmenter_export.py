@@ -217,3 +217,71 @@ def test_generated_frames_are_two_sizes_not_multiples_of_the_stride(tmp_path):
     shapes = {frame["visual"].shape[1:3] for frame in samples.frames}
     assert len(shapes) == 2 and all(h % 2 or w % 2 for h, w in shapes)
     assert samples.calibration is None and samples.truths is None
+
+
+@pytest.fixture(scope="module")
+def compact_segmenter(tmp_path_factory):
+    import keras
+
+    from deepfusenet.models.compact_segmenter import build_compact_segmenter
+    from deepfusenet.models.model_io import save_model
+
+    keras.utils.set_random_seed(0)
+    model = build_compact_segmenter(widths=(4, 8, 16))
+    # batch-norm statistics away from their initial values, so parity covers their folding
+    model.compile(optimizer="adam", loss="binary_crossentropy")
+    rng = np.random.default_rng(0)
+    x = {s: rng.uniform(0, 255, (4, 16, 16, 3)).astype(np.float32) for s in ("visual", "thermal")}
+    model.fit(x, np.ones((4, 16, 16, 1), np.float32), epochs=2, verbose=0)
+    folder = tmp_path_factory.mktemp("compact_run")
+    return save_model(model, folder / "segmenter.keras")
+
+
+def test_a_compact_segmenter_exports_with_parity_and_names_its_architecture(
+    compact_segmenter, tiny_segmenter, tmp_path, capsys
+):
+    import onnxruntime
+
+    # the run's patch stages started from ImageNet; the compact segmenter did not
+    _run_json(compact_segmenter.parent, segment_threshold=0.4, segment_arch="compact",
+              weights="imagenet")  # fmt: skip
+    out = tmp_path / "compact.onnx"
+    assert exporter.run_export(ExportOptions(model=compact_segmenter, out=out)) == [out]
+    diff = float(capsys.readouterr().out.split("max |diff| ")[1].split()[0])
+    assert diff <= 1e-4
+    info = read_metadata(out)
+    assert (info.segmenter_arch, info.weights, info.threshold) == ("compact", "none", 0.4)
+    props = onnx.load(str(out)).metadata_props
+    assert {p.key: p.value for p in props}["deepfusenet.segmenter_arch"] == "compact"
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    frame = np.full((1, 29, 43, 3), 90.0, np.float32)
+    assert session.run(None, {"visual": frame, "thermal": frame})[0].shape == (1, 29, 43, 1)
+    # a run.json from before the option: its segmenter is the VGG16 one
+    _run_json(tiny_segmenter.parent, segment_threshold=0.35)
+    old = tmp_path / "vgg16.onnx"
+    exporter.run_export(ExportOptions(model=tiny_segmenter, out=old))
+    assert read_metadata(old).segmenter_arch == "vgg16"
+
+
+def test_the_runtimes_dense_path_runs_a_compact_export(compact_segmenter, tmp_path, capsys):
+    import cv2
+
+    from deepfusenet.runtime import vegetation_runtime
+
+    _run_json(compact_segmenter.parent, segment_threshold=0.4, segment_arch="compact")
+    model = tmp_path / "compact.onnx"
+    exporter.run_export(ExportOptions(model=compact_segmenter, out=model))
+    rng = np.random.default_rng(1)
+    cv2.imwrite(str(tmp_path / "f.png"), rng.integers(0, 256, (37, 53, 3), dtype=np.uint8))
+    (tmp_path / "ir").mkdir()
+    cv2.imwrite(str(tmp_path / "ir" / "f.png"), rng.integers(0, 256, (37, 53), dtype=np.uint8))
+    out = tmp_path / "out"
+    args = ["--model", str(model), "--visual", str(tmp_path / "f.png"), "--out", str(out)]
+    capsys.readouterr()
+    assert vegetation_runtime.main([*args, "--thermal", str(tmp_path / "ir" / "f.png")]) == 0
+    assert "f: 1 pass" in capsys.readouterr().out
+    mask = cv2.imread(str(out / "f_mask.png"), cv2.IMREAD_UNCHANGED)
+    assert mask.shape == (37, 53)
+    # a camera down: the fill pixel of the metadata, as for the VGG16 segmenter
+    assert vegetation_runtime.main(args) == 0
+    assert "thermal missing: fed the training fill pixel" in capsys.readouterr().out

@@ -60,12 +60,22 @@ def test_segment_fields_round_trip_and_are_absent_without_a_segmenter(tmp_path):
     assert RunInfo.read(tmp_path / "plain.json").segment_threshold is None
 
 
+def test_the_segmenter_architecture_round_trips_and_older_segmenters_are_vgg16(tmp_path):
+    compact = RunInfo.from_dict({**OLD_RUN, **SEGMENT, "segment_arch": "compact"})
+    written = json.loads(compact.write(tmp_path / "run.json").read_text())
+    assert written["segment_arch"] == "compact"
+    assert RunInfo.read(tmp_path / "run.json").segmenter_arch == "compact"
+    assert RunInfo.from_dict({**OLD_RUN, **SEGMENT}).segmenter_arch == "vgg16"  # before the key
+    assert RunInfo.from_dict(OLD_RUN).segmenter_arch is None  # no segmenter
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
         ({"segment_threshold": 1.5}, "segment_threshold must be a number in"),
         ({"segment_threshold": "0.5"}, "segment_threshold must be a number"),
         ({"segment_crop": 0}, "segment_crop must be a positive"),
+        ({"segment_arch": "resnet"}, "segment_arch must be one of vgg16, compact"),
         ({"segment_split": {"holdout": ["a"]}}, "segment_split must map train/val/test"),
     ],
 )
