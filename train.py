@@ -234,11 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     segment.add_argument(
         "--segmenter-arch",
-        default="vgg16",
+        default="compact",
         choices=SEGMENTER_ARCHS,
-        help="the dense segmenter: vgg16 (two VGG16 encoders, --weights, --encoder-blocks, "
-        "--freeze-blocks; 238.7 GFLOP per 640x480 pair at 3 blocks) or compact (light "
-        "depthwise-separable encoders trained from scratch, 5.7 GFLOP)",
+        help="the dense segmenter: compact (light depthwise-separable encoders trained from "
+        "scratch, 5.7 GFLOP per 640x480 pair; on the sample as accurate as vgg16 in a quarter "
+        "of its training time, docs/benchmarks.md) or vgg16 (two VGG16 encoders, --weights, "
+        "--encoder-blocks, --freeze-blocks; 238.7 GFLOP at 3 blocks)",
     )
     segment.add_argument("--crop", type=int, default=128, help="side of the training crops, px")
     segment.add_argument("--segment-steps", type=int, default=25, help="steps per epoch")

@@ -175,7 +175,8 @@ def test_help_lists_the_options(capsys):
                    "--weights", "--backbone", "--precision", "--seed", "--resume",
                    "--vegetation-classes", "--strategy", "--check-data", "--compare",
                    "--segment-scenes", "--split", "--crop", "--modality-dropout",
-                   "--segment-epochs", "--encoder-blocks", "--freeze-blocks"):  # fmt: skip
+                   "--segment-epochs", "--encoder-blocks", "--freeze-blocks",
+                   "--segmenter-arch"):  # fmt: skip
         assert option in text
     assert keras.__version__
 
@@ -210,7 +211,7 @@ def test_compare_is_handed_whole_to_the_comparison(monkeypatch, flag):
 SEGMENT_TINY = ["--stages", "segment", "--weights", "none", "--segment-epochs", "2",
                 "--segment-steps", "2", "--crop", "16", "--segment-batch-size", "4",
                 "--encoder-blocks", "2", "--freeze-blocks", "0", "--segment-precision", "fp32",
-                "--modality-dropout", "0.25", "--quiet"]  # fmt: skip
+                "--modality-dropout", "0.25", "--segmenter-arch", "vgg16", "--quiet"]  # fmt: skip
 
 
 def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, monkeypatch, capsys):
@@ -287,9 +288,9 @@ def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, mo
 
 def test_segment_stage_trains_the_compact_segmenter(scene_sample, tmp_path):
     out = tmp_path / "run"
-    # the VGG16 options stay at values the compact segmenter ignores
-    args = ["--data", str(scene_sample), "--out", str(out), *SEGMENT_TINY,
-            "--segmenter-arch", "compact"]  # fmt: skip
+    # the default architecture; the VGG16 options stay at values the compact segmenter ignores
+    tiny = [option for option in SEGMENT_TINY if option not in ("--segmenter-arch", "vgg16")]
+    args = ["--data", str(scene_sample), "--out", str(out), *tiny]
     assert train.main(args) == 0
     run = json.loads((out / "run.json").read_text())
     assert run["segment_arch"] == "compact"
@@ -303,7 +304,7 @@ def test_segment_stage_trains_the_compact_segmenter(scene_sample, tmp_path):
              "thermal": np.zeros((1, 21, 35, 3), "float32")}  # fmt: skip
     assert model.predict(frame, verbose=0).shape == (1, 21, 35, 1)
     # a resume may not switch the architecture
-    code = train.main([*args[:-1], "vgg16", "--resume"])
+    code = train.main([*args, "--segmenter-arch", "vgg16", "--resume"])
     assert code == 2
 
 

@@ -14,7 +14,8 @@ AMX = "model name\t: Fake Xeon\nflags\t\t: fpu avx2 fma avx512f avx512_vnni amx_
 AVX2 = "model name\t: Fake EPYC\nflags\t\t: fpu avx2 fma\n"
 SEGMENT_TINY = ["--stages", "segment", "--weights", "none", "--segment-epochs", "2",
                 "--segment-steps", "2", "--crop", "16", "--segment-batch-size", "4",
-                "--encoder-blocks", "1", "--freeze-blocks", "0", "--quiet"]  # fmt: skip
+                "--encoder-blocks", "1", "--freeze-blocks", "0", "--segmenter-arch", "vgg16",
+                "--quiet"]  # fmt: skip
 BOTTLENECK_TINY = ["--stages", "bottleneck", "--weights", "none", "--image-size", "32",
                    "--batch-size", "8", "--epochs", "1", "--quiet"]  # fmt: skip
 

@@ -232,9 +232,10 @@ class TrainConfig:
     crop: int = 128
     segment_batch_size: int = 8
     segment_steps: int = 25
-    # --segmenter-arch (deepfusenet.training.segment_stage.SEGMENTER_ARCHS); the VGG16 options
-    # below (encoder_blocks, freeze_blocks) and --backbone/--weights apply to vgg16 only
-    segmenter_arch: str = "vgg16"
+    # --segmenter-arch (deepfusenet.training.run_info.SEGMENTER_ARCHS; compact by the measured
+    # choice of issue 27, docs/benchmarks.md); the VGG16 options below (encoder_blocks,
+    # freeze_blocks) and --backbone/--weights apply to vgg16 only
+    segmenter_arch: str = "compact"
     encoder_blocks: int = 3
     freeze_blocks: int = 2
     modality_dropout: float = 0.0
