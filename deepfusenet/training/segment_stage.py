@@ -19,6 +19,12 @@
    (:mod:`preprocessing.metrics`); curves and overlays go to ``OUT/plots/``; the best model is
    saved atomically as ``OUT/segmenter.keras``.
 
+The model is ``config.arch``'s (:data:`~deepfusenet.training.run_info.SEGMENTER_ARCHS`):
+``vgg16`` (:func:`deepfusenet.models.segmenter.build_segmenter`, with ``weights``,
+``encoder_blocks`` and ``freeze_blocks``) or ``compact``
+(:func:`deepfusenet.models.compact_segmenter.build_compact_segmenter`, from scratch). Each
+epoch's crops are drawn up front (``training_dataset(..., steps=steps_per_epoch)``).
+
 Binary masks only in this stage (the model itself also builds a softmax over class ids).
 """
 
@@ -121,6 +127,16 @@ class SegmentConfig:
     augment: AugmentParams | None = field(default=DEFAULT_AUGMENT)
     overlays: int = 3
     registration: Path | None = None
+
+
+def describe_arch(config: SegmentConfig) -> str:
+    """One line naming the architecture that ``config`` trains, for the console."""
+    if check_segmenter_arch(config.arch) == "compact":
+        return "compact segmenter (5.7 GFLOP per 640x480 pair), trained from scratch"
+    return (
+        f"vgg16 segmenter ({config.encoder_blocks} VGG16 blocks per stream, the lowest "
+        f"{config.freeze_blocks} frozen, weights {config.weights})"
+    )
 
 
 def build_stage_segmenter(config: SegmentConfig) -> keras.Model:
@@ -285,6 +301,7 @@ def train_segmenter(config: SegmentConfig, log: Callable[[str], None] = print) -
         f"segment: {len(split['train'])} train, {len(split['val'])} val, {len(split['test'])} "
         f"test scenes from {config.scenes}"
     )
+    log(f"segment: {describe_arch(config)}")
     previous_policy = keras.mixed_precision.dtype_policy()
     configure_precision(config.precision)
     try:
