@@ -47,13 +47,11 @@ from keras import layers
 
 from deepfusenet.models.backbone import STREAMS
 from deepfusenet.models.segmenter import (
-    BINARY_OUTPUT,
-    CLASSES_OUTPUT,
     MISSING_STREAM_PIXEL,
-    CropToReference,
     PadToMultiple,
     check_n_classes,
     conv_gflops,
+    output_head,
 )
 
 #: Channels of each stream's levels at strides 1, 2, 4, 8 (the last is the bottleneck); the fused
@@ -200,16 +198,7 @@ def build_compact_segmenter(
         x = _bn_relu(x, f"{name}_up", batch_norm)
         x = layers.Concatenate(name=f"{name}_concat")([x, fused[scale]])
         x = _conv(x, widths[scale], name, batch_norm=batch_norm, separable=separable)
-    binary = int(n_classes) == 1
-    output_name = BINARY_OUTPUT if binary else CLASSES_OUTPUT
-    head = layers.Conv2D(
-        1 if binary else int(n_classes),
-        1,
-        activation="sigmoid" if binary else "softmax",
-        dtype="float32",
-        name=f"{output_name}_padded",
-    )(x)
-    outputs = CropToReference(name=output_name, dtype="float32")([head, inputs["visual"]])
+    outputs = output_head(x, n_classes, inputs["visual"])
     return keras.Model(inputs, outputs, name=ARCH_NAME)
 
 

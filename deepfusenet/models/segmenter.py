@@ -271,17 +271,25 @@ def build_segmenter(
         x = layers.Conv2D(
             decoder_widths[scale], 3, padding="same", activation="relu", name=f"decoder{scale + 1}"
         )(x)
+    outputs = output_head(x, n_classes, inputs["visual"])
+    return keras.Model(inputs, outputs, name="dense_deepfusenet")
+
+
+def output_head(x, n_classes: int, reference):
+    """The segmenters' output: a float32 1x1 conv on the padded features, ``vegetation`` sigmoid
+    (``n_classes`` 1) or ``classes`` softmax (K), cropped back to ``reference``'s H x W.
+
+    The padded head is named ``<output>_padded`` (the int8 export keeps ``_padded`` float32)."""
     binary = int(n_classes) == 1
+    name = BINARY_OUTPUT if binary else CLASSES_OUTPUT
     head = layers.Conv2D(
         1 if binary else int(n_classes),
         1,
         activation="sigmoid" if binary else "softmax",
         dtype="float32",
-        name=f"{BINARY_OUTPUT if binary else CLASSES_OUTPUT}_padded",
+        name=f"{name}_padded",
     )(x)
-    name = BINARY_OUTPUT if binary else CLASSES_OUTPUT
-    outputs = CropToReference(name=name, dtype="float32")([head, inputs["visual"]])
-    return keras.Model(inputs, outputs, name="dense_deepfusenet")
+    return CropToReference(name=name, dtype="float32")([head, reference])
 
 
 #: the layers :func:`conv_gflops` counts
