@@ -8,10 +8,10 @@ import os
 import keras
 import numpy as np
 import pytest
+from simulated_kill import Interrupted, interrupted_after_first_epoch
 
 import train
 from deepfusenet.models.model_io import load_model
-from deepfusenet.training import checkpointing
 
 PATCH_STAGES = ["--stages", "bottleneck", "autoencoder", "finetune", "fuse"]
 TINY = ["--weights", "none", "--image-size", "32", "--batch-size", "8", "--augmented-copies",
@@ -34,10 +34,6 @@ def scene_sample(tmp_path_factory):
     root = tmp_path_factory.mktemp("scenes") / "plants18"
     return generate_sample(root, patch_size=16, train=1, val=1, test=1, n_scenes=3,
                            scene_shape=(32, 64), n_donuts=0, time_of_day="both")  # fmt: skip
-
-
-class Interrupted(Exception):
-    pass
 
 
 @pytest.mark.slow
@@ -65,20 +61,11 @@ def test_all_stages_interrupted_then_resumed(tiny_sample, tmp_path, monkeypatch,
     out, cache = tmp_path / "run", tmp_path / "cache"
     args = ["--data", str(tiny_sample), "--out", str(out), "--cache-dir", str(cache), "--epochs",
             "2", *PATCH_STAGES, *TINY]  # fmt: skip
-    original = checkpointing.EpochCheckpoint.on_epoch_end
-
-    def die_in_fusion(self, epoch, logs=None):
-        original(self, epoch, logs)
-        if self.name == "fusion_head" and epoch == 0:
-            raise Interrupted("simulated kill after the first fusion epoch")
-
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_in_fusion)
-    with pytest.raises(Interrupted):
+    with interrupted_after_first_epoch("fusion_head"), pytest.raises(Interrupted):
         train.main(args)
     state = json.loads((out / "state.json").read_text())
     assert state["completed_stages"] == ["bottleneck", "autoencoder", "finetune"]
     assert json.loads((out / "checkpoints" / "fusion_head.json").read_text())["epochs_done"] == 1
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
 
     # a new run into the same folder without --resume is refused
     assert train.main(args) == 2
@@ -217,19 +204,10 @@ SEGMENT_TINY = ["--stages", "segment", "--weights", "none", "--segment-epochs", 
 def test_segment_stage_alone_interrupted_then_resumed(scene_sample, tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     args = ["--data", str(scene_sample), "--out", str(out), *SEGMENT_TINY]
-    original = checkpointing.EpochCheckpoint.on_epoch_end
-
-    def die_after_first_epoch(self, epoch, logs=None):
-        original(self, epoch, logs)
-        if self.name == "segmenter" and epoch == 0:
-            raise Interrupted("simulated kill after the first segmenter epoch")
-
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_after_first_epoch)
-    with pytest.raises(Interrupted):
+    with interrupted_after_first_epoch("segmenter"), pytest.raises(Interrupted):
         train.main(args)
     assert json.loads((out / "checkpoints" / "segmenter.json").read_text())["epochs_done"] == 1
     assert "segment_threshold" not in json.loads((out / "run.json").read_text())  # not yet
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
 
     capsys.readouterr()
     assert train.main([*args, "--resume"]) == 0
@@ -380,17 +358,8 @@ def test_a_checkpoint_record_without_its_model_file_stops_the_run(tiny_sample, t
     out = tmp_path / "run"
     args = ["--data", str(tiny_sample), "--out", str(out), "--epochs", "2", "--weights", "none",
             *BOTTLENECK_TINY]  # fmt: skip
-    original = checkpointing.EpochCheckpoint.on_epoch_end
-
-    def die_after_first_epoch(self, epoch, logs=None):
-        original(self, epoch, logs)
-        if self.name == "bottleneck_visual" and epoch == 0:
-            raise Interrupted("simulated kill")
-
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_after_first_epoch)
-    with pytest.raises(Interrupted):
+    with interrupted_after_first_epoch("bottleneck_visual"), pytest.raises(Interrupted):
         train.main(args)
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
     lost = out / "checkpoints" / "bottleneck_visual-epoch1.keras"
     lost.unlink()
     capsys.readouterr()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from simulated_kill import Interrupted, interrupted_after_first_epoch
 
 import train
 from deepfusenet.runtime.hardware import CPUINFO_ENV
-from deepfusenet.training import checkpointing
 
 AMX = "model name\t: Fake Xeon\nflags\t\t: fpu avx2 fma avx512f avx512_vnni amx_tile amx_bf16\n"
 AVX2 = "model name\t: Fake EPYC\nflags\t\t: fpu avx2 fma\n"
@@ -18,10 +18,6 @@ SEGMENT_TINY = ["--stages", "segment", "--weights", "none", "--segment-epochs", 
                 "--quiet"]  # fmt: skip
 BOTTLENECK_TINY = ["--stages", "bottleneck", "--weights", "none", "--image-size", "32",
                    "--batch-size", "8", "--epochs", "1", "--quiet"]  # fmt: skip
-
-
-class Interrupted(Exception):
-    pass
 
 
 @pytest.fixture(scope="module")
@@ -98,17 +94,8 @@ def test_resume_changes_the_segment_precision_only_of_a_stage_not_begun(scene_sa
     fake_cpu(tmp_path, monkeypatch, AMX)  # auto would be bf16 here; fp32 is asked for
     out = tmp_path / "run"
     args = ["--data", str(scene_sample), "--out", str(out), *SEGMENT_TINY]
-    original = checkpointing.EpochCheckpoint.on_epoch_end
-
-    def die_after_first_epoch(self, epoch, logs=None):
-        original(self, epoch, logs)
-        if self.name == "segmenter" and epoch == 0:
-            raise Interrupted("simulated kill after the first segmenter epoch")
-
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", die_after_first_epoch)
-    with pytest.raises(Interrupted):
+    with interrupted_after_first_epoch("segmenter"), pytest.raises(Interrupted):
         train.main([*args, "--segment-precision", "fp32"])
-    monkeypatch.setattr(checkpointing.EpochCheckpoint, "on_epoch_end", original)
     capsys.readouterr()
 
     # the stage began in fp32: another precision is refused, naming the stage and the way out
