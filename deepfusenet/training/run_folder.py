@@ -91,6 +91,10 @@ class RunFolder:
             state["completed_stages"].append(stage)
         write_json(self.root / "state.json", state)
 
+    def has_checkpoints(self, names: list[str]) -> bool:
+        """Whether any of ``names`` has a resume checkpoint (its stage began, not finished)."""
+        return any(any(self.checkpoints.glob(f"{name}-epoch*.keras")) for name in names)
+
     def remove_checkpoints(self, names: list[str]) -> None:
         """Delete the resume checkpoints of ``names`` (their stage is finished and saved)."""
         for name in names:

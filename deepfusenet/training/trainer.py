@@ -136,8 +136,6 @@ STAGES = ("bottleneck", "autoencoder", "finetune", "fuse", "segment")
 # the stages of the window classifier; TrainConfig's default (train.py's default adds segment)
 PATCH_STAGES = STAGES[:4]
 PRECISIONS = ("fp32", "bf16")
-#: the stages ``--precision`` governs (``--segment-precision`` governs ``segment``)
-PRECISION_STAGES = ("bottleneck", "autoencoder", "finetune", "fuse")
 #: ``--precision`` values (``auto``: :func:`deepfusenet.training.precision.resolve_precision`)
 PRECISION_REQUESTS = ("auto", *PRECISIONS)
 #: batch size of what no recipe fit sets (feature extraction, autoencoders, SAFE-CNN)
@@ -455,12 +453,6 @@ class Training:
                 return previous
         return resolve_precision(requested)
 
-    def stage_started(self, stage: str) -> bool:
-        """Whether ``stage`` has resume checkpoints in the run folder (begun, not finished)."""
-        return any(
-            any(self.run.checkpoints.glob(f"{name}-epoch*.keras")) for name in STAGE_MODELS[stage]
-        )
-
     def _precision_change(self, key: str, old: str, new: str) -> str | None:
         """Why a resumed run may not change ``key`` (``precision`` / ``segment_precision``) from
         ``old`` to ``new``, or None when it may: only stages not yet begun (or restarted with
@@ -469,14 +461,15 @@ class Training:
         now = self.segment_precision if key == "segment_precision" else self.precision
         if run_file.is_file() and getattr(RunInfo.read(run_file), key) == now:
             return None  # e.g. auto recorded as bf16, bf16 asked for now: nothing changes
-        governed = ["segment"] if key == "segment_precision" else PRECISION_STAGES
+        # --precision governs the patch stages, --segment-precision the segment stage
+        governed = ["segment"] if key == "segment_precision" else PATCH_STAGES
         begun = [
             stage
             for stage in governed
             if stage in self.stages
             and not self.run.stage_done(stage)
             and stage not in self.config.restart_stages
-            and self.stage_started(stage)
+            and self.run.has_checkpoints(STAGE_MODELS[stage])
         ]
         if not begun:
             return None
